@@ -1,0 +1,20 @@
+# SusACER (DESIGN §1). Defaults are tuned for fast vectorised Brax training on a CPU; the paper's settings are in
+# experiment/paper_*.yaml (updates_per_step 1, num_envs 1, lrs 3e-5 / 1e-4).
+name: susacer
+e0: 4.0                 # initial expected hold length E_0 (>= 1; 1 is ACER)
+te: 30000               # environment steps over which E_t falls linearly to 1
+n: 4                    # trajectory length, also the hold limit L_max
+batch_size: 256
+buffer_size: 1000000    # environment steps stored, over all environments
+learning_starts: 10000  # environment steps before the first update
+updates_per_step: 0.0625  # gradient steps per environment step (1.0 = the paper; 1/16 = 4 per vector step of 64)
+actor_lr: 1.0e-4
+critic_lr: 3.0e-4
+sigma0: 0.4             # action std at E = 1; sigma_t = sigma0 / sqrt(min(E_t, n))
+scale_std: true         # false keeps sigma0 fixed, as the released code does
+b: 3.0                  # soft truncation of importance weights, b * tanh(x / b)
+gamma: 0.99
+bound_penalty: 0.1      # coefficient of sum_k max(0, |mu_k| - 1)^2 (released code; not in the paper)
+hidden_sizes: [256, 256]
+activation: tanh
+adam_eps: 1.0e-7

@@ -1,0 +1,25 @@
+# susacer_jax training config. Groups: env/ (which simulator model), algo/ (susacer, acer), logger/,
+# experiment/ (the paper's protocol, which overrides the rest). Top-level keys are the common knobs.
+defaults:
+  - env: ant
+  - algo: susacer
+  - logger: default
+  - _self_
+  - experiment: null
+
+num_envs: 64            # parallel training environments
+total_timesteps: 2000000  # environment steps, summed over environments (rounded up to whole evaluation intervals)
+seed: 0
+
+eval:
+  interval: 30000       # environment steps between evaluations (the paper: 3e4)
+  episodes: 5           # mean-action episodes per evaluation, on their own environments
+
+hydra:
+  run:
+    dir: runs/${env.name}-${algo.name}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false

@@ -1,0 +1,3 @@
+name: inverted_pendulum
+backend: null          # null = the backend measured fastest here for this env (envs.DEFAULT_BACKEND)
+episode_length: 1000

@@ -1,0 +1,1 @@
+progress: true          # one progress line per evaluation interval on the console

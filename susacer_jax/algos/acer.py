@@ -1,0 +1,341 @@
+"""SusACER (and ACER, which is SusACER with E_0 = 1) as pure functions over one TrainState pytree.
+
+The jitted training chunk is ``lax.scan`` over cycles; a cycle collects ``vector_steps_per_cycle`` vector steps
+(act with the sustain process, step every environment, add to replay) and then, once learning has started, does
+``updates_per_cycle`` gradient steps. Numbers that a sweep varies live in ``TrainState.hyper`` as arrays, so
+``jax.vmap`` over a leading axis of TrainState runs a grid of runs as one program; shapes live in AcerConfig.
+"""
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from envs import EnvState, VecEnv
+from susacer_jax import losses, replay, sustain
+from susacer_jax.distributions import gaussian_log_prob
+from susacer_jax.networks import MLP, Critic
+
+
+@dataclasses.dataclass(frozen=True)
+class AcerConfig:
+    """Static settings: they fix array shapes or the program's structure, so changing one recompiles."""
+
+    n: int = 4  # trajectory length, also the hold limit L_max
+    batch_size: int = 256
+    hidden_sizes: tuple[int, ...] = (256, 256)
+    activation: str = "tanh"
+    capacity_per_env: int = 1_000_000
+    learning_starts: int = 10_000  # environment steps, summed over environments
+    updates_per_cycle: int = 1
+    vector_steps_per_cycle: int = 1
+    adam_eps: float = 1e-7  # the released code's Keras Adam default
+    scale_std: bool = True  # sigma_0 / sqrt(min(E, L_max)) as the paper; False keeps sigma_0 (the released code)
+
+
+class Hyper(NamedTuple):
+    """Numbers a sweep varies, each a float32 array ([] for one run, [sweep] under vmap)."""
+
+    e0: jax.Array
+    te: jax.Array
+    actor_lr: jax.Array
+    critic_lr: jax.Array
+    b: jax.Array
+    sigma0: jax.Array
+    gamma: jax.Array
+    bound_penalty: jax.Array
+
+
+def make_hyper(**values: float) -> Hyper:
+    return Hyper(**{k: jnp.asarray(v, jnp.float32) for k, v in values.items()})
+
+
+class TrainState(NamedTuple):
+    """Everything a run needs to continue."""
+
+    actor_params: Any
+    critic_params: Any
+    actor_opt_state: Any
+    critic_opt_state: Any
+    replay: replay.ReplayState
+    env_state: EnvState
+    sustain: sustain.SustainState
+    episode_return: jax.Array  # [num_envs] return of the running training episode
+    env_steps: jax.Array  # [] int32, environment steps collected, summed over environments
+    updates: jax.Array  # [] int32, gradient steps done
+    key: jax.Array
+    hyper: Hyper
+
+
+class Schedule(NamedTuple):
+    """The sustain schedule at one moment: expected hold E_t [], new-action probability p_t [], action std []."""
+
+    expected_hold: jax.Array
+    p: jax.Array
+    std: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class Acer:
+    """The SusACER functions for one environment and one static config (closures over the networks)."""
+
+    env: VecEnv
+    config: AcerConfig
+    actor: MLP
+    critic: Critic
+    optimizer: optax.GradientTransformation
+
+    # ---- schedule and acting -------------------------------------------------------------------------------
+    def schedule(self, env_steps: jax.Array, hyper: Hyper) -> Schedule:
+        expected_hold = sustain.expected_hold_length(env_steps, hyper.e0, hyper.te)
+        std = (
+            sustain.action_std(expected_hold, hyper.sigma0, self.config.n)
+            if self.config.scale_std
+            else hyper.sigma0
+        )
+        return Schedule(expected_hold=expected_hold, p=1.0 / expected_hold, std=std)
+
+    def mean_action(self, actor_params: Any, obs: jax.Array) -> jax.Array:
+        """The evaluation policy: obs [..., obs_dim] -> mean action [..., action_dim]."""
+        return self.actor.apply(actor_params, obs)
+
+    def init(self, key: jax.Array, hyper: Hyper) -> TrainState:
+        env_key, actor_key, critic_key, key = jax.random.split(key, 4)
+        env_state = self.env.reset(env_key)
+        actor_params = self.actor.init(actor_key, env_state.obs[:1])
+        critic_params = self.critic.init(critic_key, env_state.obs[:1])
+        num_envs, action_dim = self.env.num_envs, self.env.action_size
+        example = replay.Transition(
+            obs=env_state.obs,
+            action=jnp.zeros((num_envs, action_dim)),
+            reward=jnp.zeros((num_envs,)),
+            terminated=jnp.zeros((num_envs,), bool),
+            truncated=jnp.zeros((num_envs,), bool),
+            next_obs=env_state.obs,
+            new=jnp.zeros((num_envs,), bool),
+            forced=jnp.zeros((num_envs,), bool),
+            log_prob=jnp.zeros((num_envs,)),
+            p=jnp.zeros((num_envs,)),
+        )
+        return TrainState(
+            actor_params=actor_params,
+            critic_params=critic_params,
+            actor_opt_state=self.optimizer.init(actor_params),
+            critic_opt_state=self.optimizer.init(critic_params),
+            replay=replay.init_replay(self.config.capacity_per_env, example),
+            env_state=env_state,
+            sustain=sustain.init_sustain_state(num_envs, action_dim),
+            episode_return=jnp.zeros((num_envs,)),
+            env_steps=jnp.zeros((), jnp.int32),
+            updates=jnp.zeros((), jnp.int32),
+            key=key,
+            hyper=hyper,
+        )
+
+    def collect_step(self, state: TrainState) -> tuple[TrainState, dict]:
+        """One vector step: behaviour policy with the sustain process, env step, replay add."""
+        key, noise_key, sustain_key = jax.random.split(state.key, 3)
+        schedule = self.schedule(state.env_steps, state.hyper)
+        obs = state.env_state.obs
+        mean = self.mean_action(state.actor_params, obs)
+        candidate = mean + schedule.std * jax.random.normal(noise_key, mean.shape)
+        decision = jax.vmap(sustain.decide, in_axes=(0, 0, 0, 0, 0, None, None))(
+            jax.random.split(sustain_key, self.env.num_envs),
+            candidate,
+            state.sustain.previous_action,
+            state.sustain.hold_length,
+            state.sustain.episode_start,
+            schedule.p,
+            self.config.n,
+        )
+        env_state, result = self.env.step(state.env_state, decision.action)
+        ended = result.terminated | result.truncated
+        transition = replay.Transition(
+            obs=obs,
+            action=decision.action,
+            reward=result.reward,
+            terminated=result.terminated,
+            truncated=result.truncated,
+            next_obs=result.final_obs,
+            new=decision.new,
+            forced=decision.forced,
+            log_prob=gaussian_log_prob(decision.action, mean, schedule.std),
+            p=jnp.broadcast_to(schedule.p, result.reward.shape),
+        )
+        episode_return = state.episode_return + result.reward
+        info = {
+            "finished_return_sum": jnp.sum(jnp.where(ended, episode_return, 0.0)),
+            "finished_episodes": jnp.sum(ended),
+            "new_action_fraction": jnp.mean(decision.new),
+        }
+        state = state._replace(
+            replay=replay.add(state.replay, transition),
+            env_state=env_state,
+            sustain=sustain.advance(state.sustain, decision, ended),
+            episode_return=jnp.where(ended, 0.0, episode_return),
+            env_steps=state.env_steps + self.env.num_envs,
+            key=key,
+        )
+        return state, info
+
+    # ---- learning ------------------------------------------------------------------------------------------
+    def gradients(self, state: TrainState, batch: replay.Trajectories) -> tuple[Any, Any, dict]:
+        """Actor and critic gradients of one minibatch (see ``acer_gradients``)."""
+        return acer_gradients(
+            self.actor.apply,
+            self.critic.apply,
+            state.actor_params,
+            state.critic_params,
+            batch,
+            self.schedule(state.env_steps, state.hyper),
+            state.hyper,
+        )
+
+    def update(self, state: TrainState) -> tuple[TrainState, dict]:
+        """One gradient step of actor and critic on a fresh minibatch, with Adam."""
+        key, sample_key = jax.random.split(state.key)
+        batch = replay.sample(state.replay, sample_key, self.config.batch_size, self.config.n)
+        actor_grads, critic_grads, metrics = self.gradients(state, batch)
+        actor_params, actor_opt_state = self._adam_step(
+            state.actor_params, state.actor_opt_state, actor_grads, state.hyper.actor_lr
+        )
+        critic_params, critic_opt_state = self._adam_step(
+            state.critic_params, state.critic_opt_state, critic_grads, state.hyper.critic_lr
+        )
+        state = state._replace(
+            actor_params=actor_params,
+            critic_params=critic_params,
+            actor_opt_state=actor_opt_state,
+            critic_opt_state=critic_opt_state,
+            updates=state.updates + 1,
+            key=key,
+        )
+        return state, metrics
+
+    def _adam_step(self, params, opt_state, grads, learning_rate):
+        # The learning rate multiplies Adam's direction here (not inside optax) so that it can be a swept array.
+        direction, opt_state = self.optimizer.update(grads, opt_state, params)
+        params = jax.tree.map(lambda p, u: p - learning_rate * u, params, direction)
+        return params, opt_state
+
+    # ---- the jitted chunk ----------------------------------------------------------------------------------
+    def cycle(self, state: TrainState, _=None) -> tuple[TrainState, dict]:
+        state, collect_info = jax.lax.scan(
+            lambda s, _: self.collect_step(s), state, None, length=self.config.vector_steps_per_cycle
+        )
+        learning = state.env_steps >= self.config.learning_starts
+
+        def learn(s):
+            s, metrics = jax.lax.scan(lambda s, _: self.update(s), s, None, length=self.config.updates_per_cycle)
+            return s, jax.tree.map(jnp.mean, metrics)
+
+        def skip(s):
+            return s, jax.tree.map(jnp.zeros_like, jax.eval_shape(learn, s)[1])
+
+        state, update_metrics = jax.lax.cond(learning, learn, skip, state)
+        info = {
+            "finished_return_sum": jnp.sum(collect_info["finished_return_sum"]),
+            "finished_episodes": jnp.sum(collect_info["finished_episodes"]),
+            "new_action_fraction": jnp.mean(collect_info["new_action_fraction"]),
+            "learned": learning.astype(jnp.float32),
+            **update_metrics,
+        }
+        return state, info
+
+    def train_chunk(self, state: TrainState, num_cycles: int) -> tuple[TrainState, dict]:
+        """``num_cycles`` cycles; returns per-chunk metrics (update metrics averaged over cycles that learned)."""
+        state, info = jax.lax.scan(self.cycle, state, None, length=num_cycles)
+        learned = info.pop("learned")
+        summed = {k: jnp.sum(info.pop(k)) for k in ("finished_return_sum", "finished_episodes")}
+        new_fraction = jnp.mean(info.pop("new_action_fraction"))
+        denominator = jnp.maximum(jnp.sum(learned), 1.0)
+        averaged = {k: jnp.sum(v * learned) / denominator for k, v in info.items()}
+        schedule = self.schedule(state.env_steps, state.hyper)
+        return state, {
+            **summed,
+            **averaged,
+            "new_action_fraction": new_fraction,
+            "expected_hold": schedule.expected_hold,
+            "p": schedule.p,
+            "params_finite": _all_finite((state.actor_params, state.critic_params)),
+        }
+
+
+def _all_finite(tree) -> jax.Array:
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)]))
+
+
+def acer_gradients(
+    actor_apply: Callable,
+    critic_apply: Callable,
+    actor_params: Any,
+    critic_params: Any,
+    batch: replay.Trajectories,
+    schedule: Schedule,
+    hyper: Hyper,
+) -> tuple[Any, Any, dict]:
+    """Gradients of the SusACER actor and critic losses on a minibatch [B, n].
+
+    Only s_0 and a_0 carry gradients (d is a constant), so the networks are differentiated at s_0 alone: ``jax.vjp``
+    keeps the forward pass at s_0, and the other n - 1 observations (plus the bootstrap observation) go through a
+    plain forward pass with no backward.
+    """
+    data, length = batch.data, batch.length
+    n = data.reward.shape[1]
+    first_obs, first_action = data.obs[:, 0], data.action[:, 0]
+    last = length - 1
+    bootstrap_obs = jnp.take_along_axis(data.next_obs, last[:, None, None], axis=1)[:, 0]  # [B, obs_dim]
+    terminated_last = jnp.take_along_axis(data.terminated, last[:, None], axis=1)[:, 0]
+
+    mean_first, actor_vjp = jax.vjp(lambda params: actor_apply(params, first_obs), actor_params)
+    mean_later = actor_apply(actor_params, data.obs[:, 1:])
+    means = jnp.concatenate([mean_first[:, None], mean_later], axis=1)  # [B, n, action_dim]
+    log_prob_now = gaussian_log_prob(data.action, means, schedule.std)
+
+    value_first, critic_vjp = jax.vjp(lambda params: critic_apply(params, first_obs), critic_params)
+    value_rest = critic_apply(critic_params, jnp.concatenate([data.obs[:, 1:], bootstrap_obs[:, None]], axis=1))
+    values = jnp.concatenate([value_first[:, None], value_rest[:, : n - 1]], axis=1)  # [B, n]
+
+    log_rho = losses.log_importance_ratios(
+        log_prob_now, data.log_prob, data.new, data.forced, schedule.p, data.p, length
+    )
+    weights, log_is = losses.truncated_weights(log_rho, hyper.b)
+    advantages = losses.n_step_advantages(
+        data.reward, values, value_rest[:, n - 1], terminated_last, length, hyper.gamma
+    )
+    d = losses.weighted_advantage(weights, advantages)
+
+    def actor_objective(mean):
+        log_prob = gaussian_log_prob(first_action, mean, schedule.std)
+        return losses.actor_loss(log_prob, mean, d, hyper.bound_penalty)
+
+    def critic_objective(value):
+        return losses.critic_loss(value, d)
+
+    actor_loss, mean_grad = jax.value_and_grad(actor_objective)(mean_first)
+    critic_loss, value_grad = jax.value_and_grad(critic_objective)(value_first)
+    (actor_grads,) = actor_vjp(mean_grad)
+    (critic_grads,) = critic_vjp(value_grad)
+    metrics = {
+        "actor_loss": actor_loss,
+        "critic_loss": critic_loss,
+        "mean_weight": jnp.mean(weights),
+        "truncated_fraction": jnp.mean(log_is > jnp.log(hyper.b)),
+        "mean_abs_d": jnp.mean(jnp.abs(d)),
+        "mean_value": jnp.mean(value_first),
+        "mean_length": jnp.mean(length.astype(jnp.float32)),
+    }
+    return actor_grads, critic_grads, metrics
+
+
+def make_acer(env: VecEnv, config: AcerConfig) -> Acer:
+    return Acer(
+        env=env,
+        config=config,
+        actor=MLP(config.hidden_sizes, env.action_size, config.activation),
+        critic=Critic(config.hidden_sizes, config.activation),
+        optimizer=optax.scale_by_adam(b1=0.9, b2=0.999, eps=config.adam_eps),
+    )

@@ -1,0 +1,151 @@
+"""Replay: a ring buffer of JAX arrays inside the train state, sampled as length-n trajectories.
+
+Layout: every stored field has shape ``[capacity_per_env, num_envs, ...]``; one vector step writes one row at the
+write cursor, in place (``dynamic_update_index_in_dim``), so an insert costs the size of a row, never of the buffer.
+All environments are written together, so one cursor and one size serve every column.
+
+Why not flashbax: its trajectory buffer samples start positions uniformly over *all* stored steps and knows nothing
+of episode ends, while SusACER needs starts drawn uniformly over *agent steps* (``new = 1``) and trajectories cut at
+the end of their episode (DESIGN §1). Both are a few lines here on top of a plain ring buffer.
+"""
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+# Start positions are drawn by rejection: a uniform draw over stored positions is kept if it is an agent step. With
+# hold limit L_max at least one step in L_max is an agent step, so each round keeps a draw with probability
+# >= 1 / L_max; the cap only guards against a buffer with no agent step at all (impossible once learning starts).
+MAX_REJECTION_ROUNDS = 1000
+
+
+class Transition(NamedTuple):
+    """One environment step as stored (leading axes: [num_envs] when added, [capacity, num_envs] when stored).
+
+    obs: [..., obs_dim] observation the action was chosen at.
+    action: [..., action_dim] the executed action (unclipped Gaussian sample; the env clips).
+    reward: [...] float32.
+    terminated: [...] bool, the episode ended in an MDP terminal state (bootstrap with 0).
+    truncated: [...] bool, the episode hit its time limit (bootstrap from next_obs).
+    next_obs: [..., obs_dim] the observation reached: the true final observation at an episode end.
+    new: [...] bool, a new action was chosen here (an agent step).
+    forced: [...] bool, the new action was forced (episode start or hold limit).
+    log_prob: [...] log-density of the action under the behaviour policy at collection time.
+    p: [...] new-action probability p_t at collection time.
+    """
+
+    obs: jax.Array
+    action: jax.Array
+    reward: jax.Array
+    terminated: jax.Array
+    truncated: jax.Array
+    next_obs: jax.Array
+    new: jax.Array
+    forced: jax.Array
+    log_prob: jax.Array
+    p: jax.Array
+
+
+class ReplayState(NamedTuple):
+    """data: Transition with leaves [capacity_per_env, num_envs, ...]; cursor: [] next row to write; size: [] rows."""
+
+    data: Transition
+    cursor: jax.Array
+    size: jax.Array
+
+
+class Trajectories(NamedTuple):
+    """A minibatch of trajectories: data leaves [batch, n, ...]; length: [batch] valid steps L (1 <= L <= n)."""
+
+    data: Transition
+    length: jax.Array
+
+
+def init_replay(capacity_per_env: int, example: Transition) -> ReplayState:
+    """An empty buffer shaped after ``example``, a Transition batched over environments ([num_envs, ...])."""
+    data = jax.tree.map(lambda x: jnp.zeros((capacity_per_env,) + x.shape, x.dtype), example)
+    return ReplayState(data=data, cursor=jnp.zeros((), jnp.int32), size=jnp.zeros((), jnp.int32))
+
+
+def replay_bytes(replay: ReplayState) -> int:
+    """Memory held by the stored arrays."""
+    return sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(replay.data))
+
+
+def add(replay: ReplayState, step: Transition) -> ReplayState:
+    """Write one vector step ([num_envs, ...] leaves) at the cursor, overwriting the oldest row once full."""
+    capacity = replay.data.reward.shape[0]
+    data = jax.tree.map(
+        lambda buf, x: jax.lax.dynamic_update_index_in_dim(buf, x.astype(buf.dtype), replay.cursor, 0),
+        replay.data,
+        step,
+    )
+    return ReplayState(
+        data=data,
+        cursor=(replay.cursor + 1) % capacity,
+        size=jnp.minimum(replay.size + 1, capacity),
+    )
+
+
+def sample_starts(replay: ReplayState, key: jax.Array, batch_size: int, n: int) -> tuple[jax.Array, jax.Array]:
+    """Draw trajectory starts uniformly over stored agent steps whose whole n-step window is stored.
+
+    A start at logical offset o (0 = oldest stored row) is valid when o <= size - n, so the window o .. o+n-1 never
+    reaches past the newest row, i.e. never crosses the write cursor. Requires size >= n.
+
+    Returns: (row [batch], env [batch]) int32 indices into the buffer.
+    """
+    capacity, num_envs = replay.data.new.shape
+    num_offsets = replay.size - n + 1
+    oldest = (replay.cursor - replay.size) % capacity
+
+    def draw(draw_key):
+        offset_key, env_key = jax.random.split(draw_key)
+        offset = jax.random.randint(offset_key, (batch_size,), 0, jnp.maximum(num_offsets, 1))
+        env = jax.random.randint(env_key, (batch_size,), 0, num_envs)
+        return (oldest + offset) % capacity, env
+
+    def not_done(carry):
+        _, _, _, accepted, rounds = carry
+        return (~jnp.all(accepted)) & (rounds < MAX_REJECTION_ROUNDS)
+
+    def redraw(carry):
+        round_key, row, env, accepted, rounds = carry
+        round_key, draw_key = jax.random.split(round_key)
+        new_row, new_env = draw(draw_key)
+        row = jnp.where(accepted, row, new_row)
+        env = jnp.where(accepted, env, new_env)
+        return round_key, row, env, replay.data.new[row, env], rounds + 1
+
+    key, first_key = jax.random.split(key)
+    row, env = draw(first_key)
+    carry = (key, row, env, replay.data.new[row, env], jnp.zeros((), jnp.int32))
+    _, row, env, _, _ = jax.lax.while_loop(not_done, redraw, carry)
+    return row, env
+
+
+def episode_lengths(ended: jax.Array) -> jax.Array:
+    """Valid length L of each window: steps up to and including the first episode end, at most n.
+
+    Args: ended: [batch, n] bool, terminated or truncated at each step of the window.
+    Returns: [batch] int32.
+    """
+    ends_before = jnp.cumsum(ended, axis=1) - ended
+    return jnp.sum(ends_before == 0, axis=1).astype(jnp.int32)
+
+
+def gather(replay: ReplayState, row: jax.Array, env: jax.Array, n: int) -> Trajectories:
+    """The n-step windows starting at (row, env), wrapping around the ring, with their episode-cut lengths."""
+    capacity = replay.data.reward.shape[0]
+    rows = (row[:, None] + jnp.arange(n)[None, :]) % capacity  # [batch, n]
+    envs = env[:, None]
+    data = jax.tree.map(lambda buf: buf[rows, envs], replay.data)
+    length = episode_lengths(data.terminated | data.truncated)
+    return Trajectories(data=data, length=length)
+
+
+def sample(replay: ReplayState, key: jax.Array, batch_size: int, n: int) -> Trajectories:
+    """A minibatch of ``batch_size`` trajectories of up to n steps starting at uniformly drawn agent steps."""
+    row, env = sample_starts(replay, key, batch_size, n)
+    return gather(replay, row, env, n)

@@ -1,0 +1,553 @@
+"""Turn run folders into paper-style tables and learning-curve plots.
+
+    python -m susacer_jax.report RUN_DIR [RUN_DIR ...] [--out DIR] [--interval N]
+
+Each RUN_DIR is a run folder (``config.yaml``, ``evaluations.csv`` and, once finished, ``summary.json``) or
+any folder above run folders (a Hydra multirun folder, ``outputs/``): folders holding an ``evaluations.csv``
+are found recursively. Runs are grouped by (env, backend, algo, E0, T_E); the seeds of a group are its runs.
+Written to --out (default ``./report``): ``results.csv``, ``results.md``, one ``curves_<env>.png`` per env.
+
+Metrics are those of :mod:`susacer_jax.metrics` (final result = last evaluation; AULC = average return over
+training, trapezoid rule; mean ± population std over runs). The runs of a group are compared on one grid:
+the steps all of them evaluated, up to the shortest run's last step. ``--interval N`` first subsamples each
+run to an N-step grid the way the paper's ``visualise.py`` does (last evaluation of each (t − N, t], at t).
+
+The paper's numbers (PyBullet, 3e6 steps) come from the shipped ``susacer_jax/reference/paper_results.csv``.
+
+Room for more modes: :func:`group_stats` is the one place that turns a group into numbers. An "ablation"
+mode (E0 × T_E heat map of a SusACER sweep) would group as here and lay the same ``GroupStats`` out on an
+(E0, T_E) grid.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import functools
+import io
+import json
+import math
+import os
+import re
+import sys
+import tempfile
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+import yaml
+
+from susacer_jax import metrics
+
+EVALUATIONS = "evaluations.csv"
+REQUIRED_COLUMNS = ("step", "return_mean")
+PAPER_BACKEND = "pybullet"
+PYBULLET_IDS = {
+    "ant": "AntBulletEnv-v0",
+    "halfcheetah": "HalfCheetahBulletEnv-v0",
+    "hopper": "HopperBulletEnv-v0",
+    "walker2d": "Walker2DBulletEnv-v0",
+}
+ALGO_ORDER = ("susacer", "acer", "sussac", "sac", "ppo")
+TABLE_COLUMNS = (
+    "env",
+    "backend",
+    "algo",
+    "e0",
+    "te",
+    "runs",
+    "steps",
+    "final_mean",
+    "final_std",
+    "aulc_mean",
+    "aulc_std",
+    "paper_final_mean",
+    "paper_final_std",
+    "paper_aulc_mean",
+    "paper_aulc_std",
+    "note",
+)
+
+
+class ReportError(ValueError):
+    """Bad input to the report (missing files, columns, keys); the message is one line naming the culprit."""
+
+
+class NoEvaluationsError(ReportError):
+    """An evaluations.csv with a header but no rows yet (a run that just started): skipped with a warning."""
+
+
+# --- loading runs
+
+
+def _number(value):
+    """Config number as int when whole, float otherwise; None stays None (YAML reads ``3e5`` as a string)."""
+    if value is None or isinstance(value, bool):
+        return value
+    try:
+        as_float = float(value)
+    except (TypeError, ValueError):
+        return value
+    return int(as_float) if as_float.is_integer() else as_float
+
+
+def _get(config: dict, dotted: str, default=None):
+    """``config["a"]["b"]`` for ``"a.b"``; ``default`` if any level is missing."""
+    node = config
+    for part in dotted.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return default
+        node = node[part]
+    return node
+
+
+@dataclass(frozen=True, eq=False)
+class Run:
+    """One training run read from its folder. ``steps`` [T] int64 env steps, ``returns`` [T] float64."""
+
+    path: Path
+    config: dict
+    steps: np.ndarray
+    returns: np.ndarray
+    finished: bool
+    summary: dict | None = field(default=None, repr=False)
+
+    @property
+    def env(self) -> str:
+        return str(_get(self.config, "env.name"))
+
+    @property
+    def backend(self) -> str:
+        return str(_get(self.config, "env.backend", "unknown"))
+
+    @property
+    def algo(self) -> str:
+        return str(_get(self.config, "algo.name"))
+
+    @property
+    def e0(self):
+        return _number(_get(self.config, "algo.e0")) if self.algo.startswith("sus") else None
+
+    @property
+    def te(self):
+        return _number(_get(self.config, "algo.te")) if self.algo.startswith("sus") else None
+
+    @property
+    def seed(self):
+        return _get(self.config, "seed")
+
+    @property
+    def total_timesteps(self) -> int | None:
+        return _number(_get(self.config, "total_timesteps"))
+
+
+def _read_config(folder: Path) -> dict:
+    for candidate in (folder / "config.yaml", folder / ".hydra" / "config.yaml"):
+        if candidate.is_file():
+            try:
+                config = yaml.safe_load(candidate.read_text()) or {}
+            except yaml.YAMLError as error:
+                raise ReportError(f"{candidate}: not valid YAML ({' '.join(str(error).split())})") from None
+            if not isinstance(config, dict):
+                raise ReportError(f"{candidate}: expected a mapping at the top level")
+            for key in ("env.name", "algo.name"):
+                if _get(config, key) is None:
+                    raise ReportError(f"{candidate}: missing key '{key}'")
+            return config
+    raise ReportError(f"{folder}: no config.yaml next to {EVALUATIONS}")
+
+
+def _read_evaluations(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(steps, return_mean) of an evaluations.csv.
+
+    A resumed run that evaluated a step again (its rows go back in steps): the later rows win.
+    """
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        header = reader.fieldnames or []
+        for column in REQUIRED_COLUMNS:
+            if column not in header:
+                raise ReportError(
+                    f"{path}: missing column '{column}' (header: {','.join(header) or 'empty'})"
+                )
+        rows: list[tuple[int, float]] = []
+        for line, row in enumerate(reader, start=2):
+            try:
+                step, value = float(row["step"]), float(row["return_mean"])
+            except (TypeError, ValueError):
+                raise ReportError(f"{path}:{line}: step/return_mean not numbers: {row}") from None
+            if not step.is_integer() or step < 0:
+                raise ReportError(f"{path}:{line}: step must be a whole number >= 0, got {row['step']}")
+            while rows and rows[-1][0] >= step:
+                rows.pop()
+            rows.append((int(step), value))
+    if not rows:
+        raise NoEvaluationsError(f"{path}: no evaluations yet")
+    steps, returns = zip(*rows, strict=True)
+    return np.asarray(steps, dtype=np.int64), np.asarray(returns, dtype=np.float64)
+
+
+def load_run(path) -> Run:
+    """Read a run folder (or its evaluations.csv). Finished = has summary.json and reached total_timesteps."""
+    folder = Path(path)
+    if folder.name == EVALUATIONS:
+        folder = folder.parent
+    config = _read_config(folder)
+    steps, returns = _read_evaluations(folder / EVALUATIONS)
+    summary_path = folder / "summary.json"
+    try:
+        summary = json.loads(summary_path.read_text()) if summary_path.is_file() else None
+    except json.JSONDecodeError as error:
+        raise ReportError(f"{summary_path}: not valid JSON ({error})") from None
+    total = _number(_get(config, "total_timesteps"))
+    if total is not None and not isinstance(total, int | float):
+        raise ReportError(f"{folder}: total_timesteps is not a number: {total!r}")
+    finished = summary is not None and (total is None or steps[-1] >= total)
+    return Run(path=folder, config=config, steps=steps, returns=returns, finished=finished, summary=summary)
+
+
+def find_runs(paths: Iterable) -> list[Path]:
+    """Run folders (folders with an evaluations.csv) at or below each path, sorted, without duplicates."""
+    found: set[Path] = set()
+    for path in map(Path, paths):
+        if not path.exists():
+            raise ReportError(f"{path}: no such file or folder")
+        if path.is_file():
+            if path.name == EVALUATIONS:
+                found.add(path.parent.resolve())
+            continue
+        found.update(csv_path.parent.resolve() for csv_path in path.rglob(EVALUATIONS))
+    return sorted(found)
+
+
+# --- grouping
+
+
+class GroupKey(NamedTuple):
+    env: str
+    backend: str
+    algo: str
+    e0: int | float | None
+    te: int | float | None
+
+
+def _key_order(key: GroupKey):
+    algo_rank = ALGO_ORDER.index(key.algo) if key.algo in ALGO_ORDER else len(ALGO_ORDER)
+    unset = -math.inf
+    e0 = key.e0 if isinstance(key.e0, int | float) else unset
+    te = key.te if isinstance(key.te, int | float) else unset
+    return (key.env, key.backend, algo_rank, key.algo, e0, te)
+
+
+def group_runs(runs: Iterable[Run]) -> dict[GroupKey, list[Run]]:
+    """Runs grouped by (env, backend, algo, E0, T_E), in table order (algos in the paper's order)."""
+    groups: dict[GroupKey, list[Run]] = {}
+    for run in runs:
+        groups.setdefault(GroupKey(run.env, run.backend, run.algo, run.e0, run.te), []).append(run)
+    return {key: groups[key] for key in sorted(groups, key=_key_order)}
+
+
+# --- paper numbers
+
+
+@functools.cache
+def load_reference(name: str = "paper_results.csv") -> tuple[dict, ...]:
+    """Rows of a shipped reference table (``susacer_jax/reference/<name>``; ``#`` lines are comments)."""
+    text = (resources.files("susacer_jax") / "reference" / name).read_text()
+    lines = [line for line in text.splitlines() if line.strip() and not line.startswith("#")]
+    return tuple(csv.DictReader(lines))
+
+
+class PaperResult(NamedTuple):
+    final_mean: float
+    final_std: float
+    aulc_mean: float
+    aulc_std: float
+
+
+def paper_result(key: GroupKey) -> tuple[PaperResult | None, str | None]:
+    """The paper's numbers for a group, and a note when there are none for a SusACER setting.
+
+    acer/sac/ppo: the ``results`` row of the env. susacer: the ``results`` row if (E0, T_E) are the paper's
+    best for the env, else the ``ablation`` row with the same (E0, T_E), else none.
+    """
+    env_id = PYBULLET_IDS.get(key.env, key.env)
+    rows = [r for r in load_reference() if r["algo"] == key.algo and r["env"] == env_id]
+
+    def same_setting(row):
+        return _number(row["E0"]) == key.e0 and _number(row["T_E"]) == key.te
+
+    if key.algo == "susacer":
+        rows = [r for r in rows if same_setting(r)]
+    chosen = [r for r in rows if r["table"] == "results"] or [r for r in rows if r["table"] == "ablation"]
+    if not chosen:
+        missing = key.algo == "susacer" and env_id in PYBULLET_IDS.values()
+        return None, (f"no paper run with E0={key.e0}, T_E={key.te}" if missing else None)
+    row = chosen[0]
+    values = (row["result_mean"], row["result_std"], row["aulc_mean"], row["aulc_std"])
+    return PaperResult(*map(float, values)), None
+
+
+# --- statistics
+
+
+@dataclass(frozen=True, eq=False)
+class GroupStats:
+    """A group's numbers, shared by table and plots: ``values`` [R, T] on the common grid ``steps`` [T]."""
+
+    key: GroupKey
+    runs: tuple[Run, ...]
+    steps: np.ndarray
+    values: np.ndarray
+    finals: np.ndarray
+    aulcs: np.ndarray
+    paper: PaperResult | None
+    notes: tuple[str, ...]
+
+    @property
+    def label(self) -> str:
+        if self.key.e0 is None and self.key.te is None:
+            return self.key.algo
+        return f"{self.key.algo} E0={self.key.e0} T_E={self.key.te}"
+
+
+def _coarser_than(run: Run, interval: int | None) -> bool:
+    """Whether a run evaluated less often than ``interval`` somewhere (subsampling would move its steps)."""
+    return bool(interval) and run.steps.size > 1 and int(np.diff(run.steps).max()) > interval
+
+
+def _curve_of(run: Run, interval: int | None) -> tuple[np.ndarray, np.ndarray]:
+    """The run's curve, subsampled to the ``interval`` grid if given (and the run evaluated as often)."""
+    if not interval or _coarser_than(run, interval):
+        return run.steps, run.returns
+    return metrics.to_paper_grid(run.steps, run.returns, interval)
+
+
+def _run_name(run: Run) -> str:
+    return f"seed {run.seed}" if run.seed is not None else run.path.name
+
+
+def group_stats(key: GroupKey, runs: Sequence[Run], interval: int | None = None) -> GroupStats:
+    """Align a group's runs on their common grid and compute per-run final result and AULC, plus notes."""
+    curves = [_curve_of(run, interval) for run in runs]
+    try:
+        steps, values = metrics.align_runs(*zip(*curves, strict=True))
+    except ValueError as error:
+        raise ReportError(f"{key.env}/{key.algo}: {error} ({', '.join(str(r.path) for r in runs)})") from None
+    notes = []
+    for run in runs:
+        if not run.finished:
+            of = f" of {run.total_timesteps}" if run.total_timesteps is not None else " (no summary.json)"
+            notes.append(f"{_run_name(run)} cut short at {run.steps[-1]}{of}")
+    coarse = [_run_name(run) for run in runs if _coarser_than(run, interval)]
+    if coarse:
+        notes.append(f"not subsampled to {interval} steps (evaluated less often): {', '.join(coarse)}")
+    if len({int(s[-1]) for s, _ in curves}) > 1:
+        notes.append(f"all runs compared at step {steps[-1]} (the shortest run's last step)")
+    if any(len(s[s <= steps[-1]]) != len(steps) for s, _ in curves):
+        notes.append(f"on the {len(steps)} evaluation steps common to all runs")
+    paper, paper_note = paper_result(key)
+    if paper_note:
+        notes.append(paper_note)
+    if paper is not None and key.backend != PAPER_BACKEND:
+        notes.append(f"paper numbers are PyBullet; this run used {key.backend}")
+    if paper is not None and steps[-1] != metrics.PAPER_TOTAL_TIMESTEPS and all(r.finished for r in runs):
+        notes.append(f"paper numbers are at {metrics.PAPER_TOTAL_TIMESTEPS} steps")
+    finals = np.array([metrics.final_result(steps, v) for v in values])
+    aulcs = np.array([metrics.aulc(steps, v) for v in values])
+    return GroupStats(key, tuple(runs), steps, values, finals, aulcs, paper, tuple(notes))
+
+
+def summary_table(groups: dict[GroupKey, Sequence[Run]], interval: int | None = None) -> list[dict]:
+    """One row per group with :data:`TABLE_COLUMNS` (numbers as floats/ints; missing values None)."""
+    return [_table_row(group_stats(key, runs, interval)) for key, runs in groups.items()]
+
+
+def _table_row(stats: GroupStats) -> dict:
+    final_mean, final_std = metrics.mean_std_over_runs(stats.finals)
+    aulc_mean, aulc_std = metrics.mean_std_over_runs(stats.aulcs)
+    paper = stats.paper or PaperResult(None, None, None, None)
+    return {
+        **stats.key._asdict(),
+        "runs": len(stats.runs),
+        "steps": int(stats.steps[-1]),
+        "final_mean": float(final_mean),
+        "final_std": float(final_std),
+        "aulc_mean": float(aulc_mean),
+        "aulc_std": float(aulc_std),
+        "paper_final_mean": paper.final_mean,
+        "paper_final_std": paper.final_std,
+        "paper_aulc_mean": paper.aulc_mean,
+        "paper_aulc_std": paper.aulc_std,
+        "note": "; ".join(stats.notes),
+    }
+
+
+# --- writing
+
+
+def _atomic_write(path: Path, write) -> Path:
+    """Call ``write(file_object)`` on a temp file next to ``path``, then move it into place."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+    return path
+
+
+def _write_text(path: Path, text: str) -> Path:
+    return _atomic_write(path, lambda f: f.write(text.encode()))
+
+
+def _csv_text(rows: list[dict]) -> str:
+    """The table as CSV; floats at full precision (``repr``), missing values empty."""
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=TABLE_COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows({c: ("" if row[c] is None else row[c]) for c in TABLE_COLUMNS} for row in rows)
+    return buffer.getvalue()
+
+
+def _pm(mean, std) -> str:
+    """``3427 ± 244`` (one decimal below 100 in magnitude); blank when missing."""
+    if mean is None:
+        return ""
+    digits = 0 if abs(mean) >= 100 else 1
+    return f"{mean:.{digits}f} ± {std:.{digits}f}"
+
+
+def _markdown(rows: list[dict], interval: int | None) -> str:
+    grid = f"each run subsampled to every {interval} steps" if interval else "each run's own evaluations"
+    head = "env|backend|algo|E0|T_E|runs|steps|final|AULC|paper final|paper AULC|note".split("|")
+    lines = [
+        "# Results",
+        "",
+        "Final result = last evaluation return; AULC = average evaluation return over training (trapezoid).",
+        "Mean ± std over runs (population std, ddof = 0, as the paper's code).",
+        "Paper: PyBullet, 3e6 env steps, evaluation every 3e4 steps.",
+        f"Grid: {grid}; a group's runs are compared on the steps they all reached.",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "|".join("---" for _ in head) + "|",
+    ]
+    for r in rows:
+        cells = [
+            r["env"],
+            r["backend"],
+            r["algo"],
+            r["e0"],
+            r["te"],
+            r["runs"],
+            r["steps"],
+            _pm(r["final_mean"], r["final_std"]),
+            _pm(r["aulc_mean"], r["aulc_std"]),
+            _pm(r["paper_final_mean"], r["paper_final_std"]),
+            _pm(r["paper_aulc_mean"], r["paper_aulc_std"]),
+            r["note"],
+        ]
+        lines.append("| " + " | ".join("" if c is None else str(c).replace("|", "\\|") for c in cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_env(env: str, stats: Sequence[GroupStats], path: Path) -> Path:
+    """Learning curves of one env (mean ± std band over runs per group) and the paper's final results."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(8, 5), dpi=100)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    backends = sorted({s.key.backend for s in stats})
+    x_max = max(int(s.steps[-1]) for s in stats)
+    # the paper's final results (at 3e6 steps), at 3e6 or at the right edge, side by side so error bars show
+    paper_x = min(x_max, metrics.PAPER_TOTAL_TIMESTEPS)
+    with_paper = [s for s in stats if s.paper is not None]
+    offsets = {id(s): (i - (len(with_paper) - 1) / 2) * 0.01 * x_max for i, s in enumerate(with_paper)}
+    for s in stats:
+        label = s.label + (f" [{s.key.backend}]" if len(backends) > 1 else "") + f" (n={len(s.runs)})"
+        mean, std = metrics.mean_std_over_runs(s.values)
+        (line,) = ax.plot(s.steps, mean, label=label, marker="." if len(s.steps) < 30 else None)
+        ax.fill_between(s.steps, mean - std, mean + std, color=line.get_color(), alpha=0.2, linewidth=0)
+        if s.paper is not None:
+            ax.errorbar(
+                [paper_x + offsets[id(s)]],
+                [s.paper.final_mean],
+                yerr=[s.paper.final_std],
+                fmt="D",
+                capsize=4,
+                color=line.get_color(),
+                label=f"{s.label}: paper @3e6",
+            )
+    if with_paper:
+        ax.set_xlim(right=max(x_max, paper_x + max(offsets.values())) + 0.03 * x_max)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("evaluation return (mean over episodes)")
+    ax.set_title(f"{env} ({', '.join(backends)}): mean ± std over runs")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize="small", loc="best")
+    fig.tight_layout()
+    return _atomic_write(path, lambda f: fig.savefig(f, format="png"))
+
+
+def write_report(runs: Sequence[Run], out_dir, interval: int | None = None) -> dict[str, Path]:
+    """Write results.csv, results.md and curves_<env>.png into ``out_dir``; returns {file name: path}."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    stats = [group_stats(key, group, interval) for key, group in group_runs(runs).items()]
+    rows = [_table_row(s) for s in stats]
+    written = {
+        "results.csv": _write_text(out / "results.csv", _csv_text(rows)),
+        "results.md": _write_text(out / "results.md", _markdown(rows, interval)),
+    }
+    for env in dict.fromkeys(s.key.env for s in stats):
+        name = "curves_" + re.sub(r"[^A-Za-z0-9_.-]", "_", env) + ".png"
+        written[name] = plot_env(env, [s for s in stats if s.key.env == env], out / name)
+    return written
+
+
+# --- command line
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m susacer_jax.report", description=__doc__.split("\n\n")[2].replace("\n", " ")
+    )
+    parser.add_argument("paths", nargs="+", metavar="RUN_DIR", help="run folders or folders above them")
+    parser.add_argument("--out", default="report", metavar="DIR", help="output folder (default: ./report)")
+    parser.add_argument(
+        "--interval",
+        metavar="N",
+        type=int,
+        default=None,
+        help="subsample each run to this evaluation grid first (the paper: 30000)",
+    )
+    args = parser.parse_args(argv)
+    try:
+        if args.interval is not None and args.interval <= 0:
+            raise ReportError(f"--interval must be > 0, got {args.interval}")
+        runs = []
+        for folder in find_runs(args.paths):
+            try:
+                runs.append(load_run(folder))
+            except NoEvaluationsError as error:
+                print(f"report: warning: skipping {error}", file=sys.stderr)
+        if not runs:
+            raise ReportError(f"no run folders with evaluations found under: {' '.join(args.paths)}")
+        written = write_report(runs, args.out, args.interval)
+    except ReportError as error:
+        print(f"report: error: {error}", file=sys.stderr)
+        return 2
+    print(written["results.md"].read_text(), end="")
+    print(f"{len(runs)} runs; wrote " + ", ".join(str(p) for p in written.values()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,250 @@
+"""End-to-end tests of susacer_jax.report on synthetic run folders, with numbers worked out by hand."""
+
+import csv
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from susacer_jax import report
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+GRID = [0, 600_000, 1_200_000, 1_800_000, 2_400_000, 3_000_000]  # every 6e5 up to the paper's 3e6
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def make_run(
+    folder,
+    *,
+    env="hopper",
+    backend="pybullet",
+    algo="acer",
+    seed=0,
+    steps=GRID,
+    returns,
+    total=3_000_000,
+    e0=None,
+    te=None,
+    finished=True,
+):
+    """Write a run folder as the trainer does. ``e0`` / ``te`` are written verbatim into the YAML."""
+    folder = Path(folder)
+    folder.mkdir(parents=True)
+    algo_lines = f"  name: {algo}\n" + (f"  e0: {e0}\n" if e0 is not None else "")
+    algo_lines += f"  te: {te}\n" if te is not None else ""
+    (folder / "config.yaml").write_text(
+        f"env:\n  name: {env}\n  backend: {backend}\nalgo:\n{algo_lines}seed: {seed}\n"
+        f"total_timesteps: {total}\neval:\n  interval: {steps[1] - steps[0] if len(steps) > 1 else 0}\n"
+    )
+    lines = ["step,return_mean,return_std,episode_length_mean"]
+    lines += [f"{s},{r},1.0,1000" for s, r in zip(steps, returns, strict=True)]
+    (folder / "evaluations.csv").write_text("\n".join(lines) + "\n")
+    if finished:
+        summary = {
+            "final_return": returns[-1],
+            "aulc": 0.0,
+            "env_steps": steps[-1],
+            "wall_s": 1.0,
+            "compile_s": 0.5,
+            "env_steps_per_s": 100.0,
+        }
+        (folder / "summary.json").write_text(json.dumps(summary))
+    return folder
+
+
+SUSACER = {  # seed: returns on GRID
+    0: [0, 500, 1000, 1500, 2000, 2500],  # midpoints 250 750 1250 1750 2250 -> AULC 1250
+    1: [0, 600, 1200, 1800, 2400, 3000],  # midpoints 300 900 1500 2100 2700 -> AULC 1500
+    2: [0, 100, 900, 1200, 1600, 2000],  # midpoints 50 500 1050 1400 1800 -> AULC 4800 / 5 = 960
+}
+ACER = {
+    0: [0, 200, 400, 800, 1000, 1200],  # midpoints 100 300 600 900 1100 -> AULC 600
+    1: [0, 400, 600, 1000, 1200, 1600],  # midpoints 200 500 800 1100 1400 -> AULC 800
+}
+
+
+@pytest.fixture
+def runs_root(tmp_path):
+    """A Hydra-like multirun tree on hopper/pybullet: 3 SusACER seeds, 2 ACER seeds, one SAC run cut short."""
+    root = tmp_path / "multirun" / "2026-12-13"
+    # the same T_E written three ways: YAML reads 3e5 as a string, 300000 as an int, 3.0e+5 as a float
+    for seed, te in zip(SUSACER, ["3e5", "300000", "3.0e+5"], strict=True):
+        make_run(root / "sus" / str(seed), algo="susacer", seed=seed, e0=2, te=te, returns=SUSACER[seed])
+    for seed in ACER:
+        make_run(root / "acer" / str(seed), algo="acer", seed=seed, returns=ACER[seed])
+    make_run(root / "sac" / "0", algo="sac", steps=[0, 60_000, 120_000], returns=[0, 30, 90], finished=False)
+    return tmp_path / "multirun"
+
+
+def read_csv(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def pop_std(values):
+    mean = sum(values) / len(values)
+    return math.sqrt(sum((v - mean) ** 2 for v in values) / len(values))
+
+
+def test_report_numbers_paper_columns_and_notes(runs_root, tmp_path, capsys):
+    out = tmp_path / "report"
+    assert report.main([str(runs_root), "--out", str(out)]) == 0
+    rows = read_csv(out / "results.csv")
+    assert list(rows[0]) == list(report.TABLE_COLUMNS)
+    assert [r["algo"] for r in rows] == ["susacer", "acer", "sac"]  # the paper's order
+    sus, acer, sac = rows
+
+    assert (sus["env"], sus["backend"], sus["e0"], sus["te"], sus["runs"], sus["steps"]) == (
+        "hopper",
+        "pybullet",
+        "2",
+        "300000",
+        "3",
+        "3000000",
+    )
+    assert float(sus["final_mean"]) == 2500.0  # (2500 + 3000 + 2000) / 3
+    assert float(sus["final_std"]) == pytest.approx(math.sqrt((0 + 500**2 + 500**2) / 3), rel=1e-12)
+    assert float(sus["aulc_mean"]) == pytest.approx((1250 + 1500 + 960) / 3, rel=1e-12)
+    assert float(sus["aulc_std"]) == pytest.approx(pop_std([1250, 1500, 960]), rel=1e-12)
+    paper_columns = ("paper_final_mean", "paper_final_std", "paper_aulc_mean", "paper_aulc_std")
+    assert [float(sus[c]) for c in paper_columns] == [2551, 67, 2357, 113]
+    assert sus["note"] == ""
+
+    assert (acer["e0"], acer["te"], acer["runs"]) == ("", "", "2")
+    assert (float(acer["final_mean"]), float(acer["final_std"])) == (1400.0, 200.0)
+    assert (float(acer["aulc_mean"]), float(acer["aulc_std"])) == (700.0, 100.0)
+    assert (float(acer["paper_final_mean"]), float(acer["paper_final_std"])) == (2230, 412)
+
+    # cut short: reported at the steps it reached; AULC = ((0+30)/2*6e4 + (30+90)/2*6e4) / 1.2e5 = 37.5
+    assert (sac["runs"], sac["steps"]) == ("1", "120000")
+    assert (float(sac["final_mean"]), float(sac["final_std"])) == (90.0, 0.0)
+    assert float(sac["aulc_mean"]) == 37.5
+    assert "cut short at 120000 of 3000000" in sac["note"]
+    assert (float(sac["paper_final_mean"]), float(sac["paper_final_std"])) == (1496, 664)
+
+    md = (out / "results.md").read_text()
+    assert "| hopper | pybullet | susacer | 2 | 300000 | 3 | 3000000 | 2500 ± 408 | 1237 ± 221 |" in md
+    assert "2551 ± 67" in md and "2357 ± 113" in md and "cut short at 120000 of 3000000" in md
+    assert "population std" in md
+    assert "2551 ± 67" in capsys.readouterr().out
+    assert not list(out.glob("*.tmp")) and not list(out.glob(".*"))  # atomic writes leave nothing behind
+
+
+def test_plot_is_a_readable_png(runs_root, tmp_path):
+    from matplotlib import image
+
+    runs = [report.load_run(p) for p in report.find_runs([runs_root])]
+    written = report.write_report(runs, tmp_path / "out")
+    assert set(written) == {"results.csv", "results.md", "curves_hopper.png"}
+    png = written["curves_hopper.png"]
+    assert png.read_bytes()[:8] == PNG_MAGIC
+    pixels = image.imread(png)
+    assert pixels.shape[0] >= 300 and pixels.shape[1] >= 500
+    assert pixels.std() > 0.01  # not a blank canvas
+
+
+def test_group_with_different_lengths_uses_the_shortest_run_and_notes_backend(tmp_path):
+    root = tmp_path / "runs"
+    steps = [0, 30_000, 60_000, 90_000, 120_000]
+    make_run(
+        root / "a",
+        env="walker2d",
+        backend="mjx",
+        seed=0,
+        steps=steps,
+        returns=[0, 10, 20, 30, 40],
+        total=120_000,
+    )
+    make_run(
+        root / "b",
+        env="walker2d",
+        backend="mjx",
+        seed=1,
+        steps=steps[:3],
+        returns=[0, 20, 40],
+        total=120_000,
+        finished=False,
+    )
+    (row,) = report.summary_table(report.group_runs(report.load_run(p) for p in report.find_runs([root])))
+    assert (row["runs"], row["steps"]) == (2, 60_000)
+    assert (row["final_mean"], row["final_std"]) == (30.0, 10.0)  # finals 20 and 40 at the common step 6e4
+    assert (row["aulc_mean"], row["aulc_std"]) == (15.0, 5.0)  # (5 + 15) / 2 = 10 and (10 + 30) / 2 = 20
+    assert "seed 1 cut short at 60000 of 120000" in row["note"]
+    assert "all runs compared at step 60000" in row["note"]
+    assert "paper numbers are PyBullet; this run used mjx" in row["note"]
+    assert (row["paper_final_mean"], row["paper_final_std"]) == (1700.0, 578.0)  # acer Walker2D
+
+
+def test_susacer_paper_numbers_come_from_the_ablation_or_stay_blank(tmp_path):
+    make_run(tmp_path / "a", algo="susacer", e0=4, te=100000, returns=SUSACER[0])
+    make_run(tmp_path / "b", algo="susacer", e0=3, te=100000, returns=SUSACER[0])
+    make_run(tmp_path / "c", env="humanoid", algo="sussac", e0=2, te=100000, returns=SUSACER[0])
+    rows = report.summary_table(report.group_runs(report.load_run(p) for p in report.find_runs([tmp_path])))
+    by_setting = {(r["env"], r["e0"]): r for r in rows}
+    ablation = by_setting["hopper", 4]
+    assert (ablation["paper_final_mean"], ablation["paper_final_std"]) == (2551.0, 133.0)
+    assert (ablation["paper_aulc_mean"], ablation["paper_aulc_std"]) == (2273.0, 108.0)
+    assert by_setting["hopper", 3]["paper_final_mean"] is None
+    assert "no paper run with E0=3, T_E=100000" in by_setting["hopper", 3]["note"]
+    assert by_setting["humanoid", 2]["paper_final_mean"] is None and by_setting["humanoid", 2]["note"] == ""
+
+
+def test_interval_subsamples_to_the_paper_grid(tmp_path):
+    steps = list(range(0, 60_001, 10_000))
+    make_run(tmp_path / "r", steps=steps, returns=[0, 1, 2, 3, 4, 5, 6], total=60_000)
+    run = report.load_run(tmp_path / "r")
+    stats = report.group_stats(report.GroupKey("hopper", "pybullet", "acer", None, None), [run], 30_000)
+    assert stats.steps.tolist() == [0, 30_000, 60_000]
+    assert stats.values.tolist() == [[0.0, 3.0, 6.0]]
+    assert stats.aulcs.tolist() == [3.0]
+    assert "paper numbers are at 3000000 steps" in stats.notes
+    # a run evaluated less often than the grid keeps its own steps (bucket ends would move them)
+    make_run(tmp_path / "coarse", steps=[0, 50_000, 100_000], returns=[0, 1, 2], total=100_000)
+    coarse = report.load_run(tmp_path / "coarse")
+    stats = report.group_stats(report.GroupKey("hopper", "pybullet", "acer", None, None), [coarse], 30_000)
+    assert stats.steps.tolist() == [0, 50_000, 100_000]
+    assert "not subsampled to 30000 steps (evaluated less often): seed 0" in stats.notes
+
+
+def test_resumed_run_rows_that_go_back_are_replaced(tmp_path):
+    folder = make_run(tmp_path / "r", steps=[0, 10, 20], returns=[0, 1, 2], total=20)
+    with open(folder / "evaluations.csv", "a") as f:
+        f.write("10,5,1.0,1000\n20,6,1.0,1000\n")  # resumed from the checkpoint at step 10
+    run = report.load_run(folder)
+    assert run.steps.tolist() == [0, 10, 20] and run.returns.tolist() == [0.0, 5.0, 6.0]
+    assert run.finished and run.config["env"]["name"] == "hopper"
+
+
+def test_empty_folder_exits_with_code_2(tmp_path, capsys):
+    assert report.main([str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no run folders" in err
+    done = subprocess.run(
+        [sys.executable, "-m", "susacer_jax.report", str(tmp_path)],
+        cwd=REPO_ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 2 and "no run folders" in done.stderr
+
+
+def test_run_without_evaluations_yet_is_skipped_with_a_warning(tmp_path, capsys):
+    make_run(tmp_path / "done", returns=ACER[0])
+    (make_run(tmp_path / "new", seed=1, returns=ACER[1]) / "evaluations.csv").write_text("step,return_mean\n")
+    assert report.main([str(tmp_path), "--out", str(tmp_path / "out")]) == 0
+    assert "skipping" in capsys.readouterr().err
+    assert read_csv(tmp_path / "out" / "results.csv")[0]["runs"] == "1"
+
+
+def test_missing_column_names_the_file_and_the_column(tmp_path, capsys):
+    folder = make_run(tmp_path / "r", returns=ACER[0])
+    (folder / "evaluations.csv").write_text("step,return_std\n0,1.0\n")
+    with pytest.raises(report.ReportError, match=r"evaluations\.csv: missing column 'return_mean'"):
+        report.load_run(folder)
+    assert report.main([str(tmp_path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and str(folder / "evaluations.csv") in err and "'return_mean'" in err
