@@ -27,10 +27,8 @@ import functools
 import io
 import json
 import math
-import os
 import re
 import sys
-import tempfile
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
@@ -41,6 +39,7 @@ import numpy as np
 import yaml
 
 from susacer_jax import metrics
+from susacer_jax.files import csv_text, write_atomic
 
 EVALUATIONS = "evaluations.csv"
 REQUIRED_COLUMNS = ("step", "return_mean")
@@ -389,32 +388,6 @@ def _table_row(stats: GroupStats) -> dict:
 # --- writing
 
 
-def _atomic_write(path: Path, write) -> Path:
-    """Call ``write(file_object)`` on a temp file next to ``path``, then move it into place."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-    return path
-
-
-def _write_text(path: Path, text: str) -> Path:
-    return _atomic_write(path, lambda f: f.write(text.encode()))
-
-
-def _csv_text(rows: list[dict]) -> str:
-    """The table as CSV; floats at full precision (``repr``), missing values empty."""
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=TABLE_COLUMNS, lineterminator="\n")
-    writer.writeheader()
-    writer.writerows({c: ("" if row[c] is None else row[c]) for c in TABLE_COLUMNS} for row in rows)
-    return buffer.getvalue()
-
-
 def _pm(mean, std) -> str:
     """``3427 ± 244`` (one decimal below 100 in magnitude); blank when missing."""
     if mean is None:
@@ -493,7 +466,9 @@ def plot_env(env: str, stats: Sequence[GroupStats], path: Path) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(fontsize="small", loc="best")
     fig.tight_layout()
-    return _atomic_write(path, lambda f: fig.savefig(f, format="png"))
+    png = io.BytesIO()
+    fig.savefig(png, format="png")
+    return write_atomic(path, png.getvalue())
 
 
 def write_report(runs: Sequence[Run], out_dir, interval: int | None = None) -> dict[str, Path]:
@@ -503,8 +478,8 @@ def write_report(runs: Sequence[Run], out_dir, interval: int | None = None) -> d
     stats = [group_stats(key, group, interval) for key, group in group_runs(runs).items()]
     rows = [_table_row(s) for s in stats]
     written = {
-        "results.csv": _write_text(out / "results.csv", _csv_text(rows)),
-        "results.md": _write_text(out / "results.md", _markdown(rows, interval)),
+        "results.csv": write_atomic(out / "results.csv", csv_text(TABLE_COLUMNS, rows)),
+        "results.md": write_atomic(out / "results.md", _markdown(rows, interval)),
     }
     for env in dict.fromkeys(s.key.env for s in stats):
         name = "curves_" + re.sub(r"[^A-Za-z0-9_.-]", "_", env) + ".png"

@@ -6,9 +6,8 @@ and one evaluator ahead of time, then alternates them, writing the run folder as
 diagnostics per chunk) and, at the end, ``summary.json``.
 """
 
-import csv
-import io
 import json
+import logging
 import math
 import os
 import sys
@@ -24,38 +23,22 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 import envs
+from susacer_jax import metrics as metrics_lib
 from susacer_jax.algos.acer import make_acer
 from susacer_jax.config import ConfigError, plan_run
 from susacer_jax.evaluation import make_evaluator
+from susacer_jax.files import csv_text, write_atomic
 from susacer_jax.replay import replay_bytes
 
 # How many times each jitted function was traced in this process (tests assert one compilation per run).
 TRACE_COUNTS: Counter = Counter()
 
-EVALUATION_COLUMNS = ("step", "return_mean", "return_std", "episode_length_mean", "return_min", "return_max",
-                      "wall_s")
+# No wall-clock column: two runs with the same seed write identical files (wall time goes to metrics.csv).
+EVALUATION_COLUMNS = ("step", "return_mean", "return_std", "episode_length_mean", "return_min", "return_max")
 
 
 class TrainingDiverged(RuntimeError):
     """A loss or a parameter became NaN or infinite; the message names the step and the quantity."""
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` so that a reader never sees a half-written file (temp file + rename)."""
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
-def csv_text(columns: tuple[str, ...] | list[str], rows: list[dict]) -> str:
-    out = io.StringIO()
-    writer = csv.DictWriter(out, fieldnames=list(columns), lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    return out.getvalue()
 
 
 def _format_duration(seconds: float) -> str:
@@ -120,7 +103,6 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
             "episode_length_mean": float(np.mean(result.lengths)),
             "return_min": float(returns.min()),
             "return_max": float(returns.max()),
-            "wall_s": round(time.perf_counter() - start, 3),
         }
         evaluations.append(row)
         write_atomic(run_dir / "evaluations.csv", csv_text(EVALUATION_COLUMNS, evaluations))
@@ -137,7 +119,8 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
         episodes = metrics.pop("finished_episodes")
         return_sum = metrics.pop("finished_return_sum")
         metric_rows.append({"step": step, "train_return_mean": return_sum / episodes if episodes else math.nan,
-                            "train_episodes": int(episodes), **metrics})
+                            "train_episodes": int(episodes),
+                            "wall_s": round(time.perf_counter() - start, 3), **metrics})
         write_atomic(run_dir / "metrics.csv", csv_text(list(metric_rows[0]), metric_rows))
         last_eval = run_evaluation(chunk, step)
         if cfg.logger.progress:
@@ -152,7 +135,7 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
 
     summary = {
         "final_return": last_eval["return_mean"],
-        "aulc": _aulc([r["step"] for r in evaluations], [r["return_mean"] for r in evaluations]),
+        "aulc": metrics_lib.aulc([r["step"] for r in evaluations], [r["return_mean"] for r in evaluations]),
         "env_steps": plan.env_steps,
         "updates": int(jax.device_get(state.updates)),
         "wall_s": time.perf_counter() - start,
@@ -168,14 +151,6 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
     return summary
 
 
-def _aulc(steps, returns) -> float:
-    """Normalised trapezoid area under the evaluation curve (DESIGN §3)."""
-    steps, returns = np.asarray(steps, float), np.asarray(returns, float)
-    if len(steps) == 1:
-        return float(returns[0])
-    return float(np.trapezoid(returns, steps) / (steps[-1] - steps[0]))
-
-
 def _check_finite(metrics: dict[str, float], step: int) -> None:
     if not metrics.pop("params_finite"):
         raise TrainingDiverged(f"training diverged at step {step}: a network parameter is NaN or infinite")
@@ -188,6 +163,7 @@ def _check_finite(metrics: dict[str, float], step: int) -> None:
 def main(cfg: DictConfig) -> None:
     from hydra.core.hydra_config import HydraConfig
 
+    logging.getLogger("jax").setLevel(logging.WARNING)  # Hydra sets the root logger to INFO
     envs.enable_compilation_cache()
     try:
         train(cfg, HydraConfig.get().runtime.output_dir)
