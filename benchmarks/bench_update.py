@@ -1,0 +1,138 @@
+"""Time of one SusACER update at the paper's shapes against the FLOP floor of this machine.
+
+Shapes: batch 256, n in {4, 8}, MLPs 256-256 tanh, PyBullet Ant's dimensions (obs 28, action 8). The update is
+sample (agent-step starts) + importance weights + advantages + actor and critic gradients at s_0 + two Adam steps.
+
+The floor: the dense-matmul FLOPs an update must do when only s_0 / a_0 carry gradients (forward of the actor at
+n observations, the critic at n + 1, and one backward pass of each at s_0), divided by this machine's dense float32
+matmul rate measured in the same run. Prints one JSON line.
+
+    python benchmarks/bench_update.py [--iters 200]
+"""
+
+import argparse
+import json
+import time
+import types
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from susacer_jax import replay as replay_lib
+from susacer_jax.algos.acer import AcerConfig, TrainState, make_acer, make_hyper
+from susacer_jax.sustain import init_sustain_state
+
+OBS_DIM, ACTION_DIM, HIDDEN, BATCH = 28, 8, (256, 256), 256
+
+
+def mlp_forward_flops(sizes: list[int]) -> int:
+    """2 * multiply-adds of a dense MLP forward pass for one input (biases and activations not counted)."""
+    return sum(2 * a * b for a, b in zip(sizes[:-1], sizes[1:], strict=True))
+
+
+def update_floor_flops(n: int, batch: int) -> int:
+    """Dense FLOPs of one update: forwards at every observation it needs, backwards at s_0 only.
+
+    A backward pass costs two matmuls per layer (weights and inputs) except the first layer's input gradient.
+    """
+    actor = [OBS_DIM, *HIDDEN, ACTION_DIM]
+    critic = [OBS_DIM, *HIDDEN, 1]
+    total = 0
+    for sizes, evaluations in ((actor, n), (critic, n + 1)):
+        forward = mlp_forward_flops(sizes)
+        backward = 2 * forward - 2 * sizes[0] * sizes[1]
+        total += batch * (evaluations * forward + backward)
+    return total
+
+
+def matmul_rate(size: int = 1024, iters: int = 20) -> float:
+    """Dense float32 matmul FLOP/s of this machine (a chain of size x size matmuls inside one jit)."""
+    a = jax.random.normal(jax.random.PRNGKey(0), (size, size)) / np.sqrt(size)
+
+    @jax.jit
+    def chain(x):
+        return jax.lax.fori_loop(0, iters, lambda _, y: y @ a, x)
+
+    chain(a).block_until_ready()
+    best = float("inf")
+    for _ in range(5):
+        start = time.perf_counter()
+        chain(a).block_until_ready()
+        best = min(best, time.perf_counter() - start)
+    return 2 * size**3 * iters / best
+
+
+def filled_state(agent, n: int, capacity: int = 20_000) -> TrainState:
+    """A train state whose buffer holds random steps (a quarter of them agent steps), as after warm-up."""
+    keys = jax.random.split(jax.random.PRNGKey(1), 6)
+    shape = (capacity, 1)
+    data = replay_lib.Transition(
+        obs=jax.random.normal(keys[0], shape + (OBS_DIM,)),
+        action=jax.random.normal(keys[1], shape + (ACTION_DIM,)),
+        reward=jax.random.normal(keys[2], shape),
+        terminated=jax.random.uniform(keys[3], shape) < 0.002,
+        truncated=jnp.zeros(shape, bool),
+        next_obs=jax.random.normal(keys[4], shape + (OBS_DIM,)),
+        new=jax.random.uniform(keys[5], shape) < 0.25,
+        forced=jnp.zeros(shape, bool),
+        log_prob=jnp.full(shape, -5.0),
+        p=jnp.full(shape, 0.5),
+    )
+    buffer = replay_lib.ReplayState(data=data, cursor=jnp.zeros((), jnp.int32), size=jnp.asarray(capacity, jnp.int32))
+    obs = jnp.zeros((1, OBS_DIM))
+    actor_params = agent.actor.init(jax.random.PRNGKey(2), obs)
+    critic_params = agent.critic.init(jax.random.PRNGKey(3), obs)
+    return TrainState(
+        actor_params=actor_params,
+        critic_params=critic_params,
+        actor_opt_state=agent.optimizer.init(actor_params),
+        critic_opt_state=agent.optimizer.init(critic_params),
+        replay=buffer,
+        env_state=None,
+        sustain=init_sustain_state(1, ACTION_DIM),
+        episode_return=jnp.zeros((1,)),
+        env_steps=jnp.asarray(20_000, jnp.int32),
+        updates=jnp.zeros((), jnp.int32),
+        key=jax.random.PRNGKey(4),
+        hyper=make_hyper(e0=2.0, te=3e5, actor_lr=3e-5, critic_lr=1e-4, b=3.0, sigma0=0.4, gamma=0.99,
+                         bound_penalty=0.1),
+    )
+
+
+def time_update(n: int, iters: int) -> dict:
+    spec = types.SimpleNamespace(action_size=ACTION_DIM, num_envs=1)  # the update needs no environment
+    agent = make_acer(spec, AcerConfig(n=n, batch_size=BATCH, hidden_sizes=HIDDEN))
+    state = filled_state(agent, n)
+
+    @jax.jit
+    def many_updates(state):
+        return jax.lax.scan(lambda s, _: agent.update(s), state, None, length=iters)[0]
+
+    compiled = many_updates.lower(state).compile()
+    state = jax.block_until_ready(compiled(state))
+    best = float("inf")
+    for _ in range(5):
+        start = time.perf_counter()
+        state = jax.block_until_ready(compiled(state))
+        best = min(best, time.perf_counter() - start)
+    return {"update_ms": 1e3 * best / iters, "floor_gflop": update_floor_flops(n, BATCH) / 1e9}
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--iters", type=int, default=200)
+    args = parser.parse_args()
+    rate = matmul_rate()
+    result = {"benchmark": "update", "batch": BATCH, "obs_dim": OBS_DIM, "action_dim": ACTION_DIM,
+              "hidden": list(HIDDEN), "matmul_gflops": rate / 1e9}
+    for n in (4, 8):
+        timing = time_update(n, args.iters)
+        floor_ms = 1e3 * timing["floor_gflop"] * 1e9 / rate
+        result[f"n{n}"] = {**timing, "floor_ms": floor_ms, "ratio_to_floor": timing["update_ms"] / floor_ms}
+    result["target_ratio_to_floor"] = 1.5
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()

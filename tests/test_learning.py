@@ -1,0 +1,35 @@
+"""Learning checks on a small real Brax task (inverted pendulum, generalized backend), ~30 s each on 2 CPU cores.
+
+A random policy keeps the pole up for ~5-100 steps (return = steps survived, at most 1000 here). In trial runs with
+seeds 0, 1, 2 both SusACER and ACER reached 1000 by 25k steps; the threshold, 500 averaged over the last two
+evaluations, leaves a wide margin.
+"""
+
+import csv
+
+import pytest
+from conftest import compose_config
+
+from susacer_jax.train import train
+
+LEARNING = [
+    "env=inverted_pendulum",
+    "num_envs=8",
+    "total_timesteps=30000",
+    "eval.interval=5000",
+    "algo.learning_starts=1000",
+    "algo.updates_per_step=0.125",
+    "algo.hidden_sizes=[64,64]",
+    "algo.batch_size=64",
+    "logger.progress=false",
+]
+
+
+@pytest.mark.parametrize("algo", [["algo=susacer", "algo.e0=2", "algo.te=10000"], ["algo=acer"]],
+                         ids=["susacer", "acer"])
+def test_learns_inverted_pendulum(tmp_path, algo):
+    train(compose_config(*LEARNING, *algo), tmp_path, log=lambda *_: None)
+    with open(tmp_path / "evaluations.csv") as f:
+        returns = [float(row["return_mean"]) for row in csv.DictReader(f)]
+    assert returns[0] < 200  # the untrained policy falls quickly
+    assert (returns[-1] + returns[-2]) / 2 >= 500, returns
