@@ -23,3 +23,6 @@ hydra:
     subdir: ${hydra.job.num}
   job:
     chdir: false
+  job_logging:
+    root:
+      level: WARNING    # keep the console for our progress lines (libraries log at INFO)

@@ -46,6 +46,60 @@ def _format_duration(seconds: float) -> str:
     return f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"
 
 
+class RunFolder:
+    """The files of one run: config.yaml, evaluations.csv, metrics.csv, summary.json, each written atomically."""
+
+    def __init__(self, path: str | os.PathLike, resolved_config: dict):
+        self.path = Path(path)
+        self.path.mkdir(parents=True, exist_ok=True)
+        self.evaluations: list[dict] = []
+        self.metrics: list[dict] = []
+        write_atomic(self.path / "config.yaml", OmegaConf.to_yaml(OmegaConf.create(resolved_config)))
+
+    def add_evaluation(self, step: int, returns, lengths) -> dict:
+        """Record one evaluation (returns, lengths: [episodes]) and rewrite evaluations.csv."""
+        returns = np.asarray(returns, np.float64)
+        row = {
+            "step": int(step),
+            "return_mean": float(returns.mean()),
+            "return_std": float(returns.std()),
+            "episode_length_mean": float(np.mean(lengths)),
+            "return_min": float(returns.min()),
+            "return_max": float(returns.max()),
+        }
+        self.evaluations.append(row)
+        write_atomic(self.path / "evaluations.csv", csv_text(EVALUATION_COLUMNS, self.evaluations))
+        return row
+
+    def add_metrics(self, step: int, metrics: dict[str, float], **timing: float) -> dict:
+        """Record one chunk's training metrics (the dict that ``Acer.train_chunk`` returns) and rewrite metrics.csv."""
+        metrics = dict(metrics)
+        episodes = metrics.pop("finished_episodes")
+        return_sum = metrics.pop("finished_return_sum")
+        row = {"step": int(step), "train_return_mean": return_sum / episodes if episodes else math.nan,
+               "train_episodes": int(episodes), **{k: round(v, 4) for k, v in timing.items()}, **metrics}
+        self.metrics.append(row)
+        write_atomic(self.path / "metrics.csv", csv_text(list(self.metrics[0]), self.metrics))
+        return row
+
+    def finish(self, **summary: Any) -> dict:
+        """Write summary.json: final return and AULC of the evaluations so far, plus ``summary``."""
+        steps = [r["step"] for r in self.evaluations]
+        returns = [r["return_mean"] for r in self.evaluations]
+        summary = {"final_return": metrics_lib.final_result(steps, returns),
+                   "aulc": metrics_lib.aulc(steps, returns), **summary,
+                   "num_evaluations": len(self.evaluations)}
+        write_atomic(self.path / "summary.json", json.dumps(summary, indent=2) + "\n")
+        return summary
+
+
+def resolved_config(cfg: DictConfig, backend: str) -> dict:
+    """The config as it ran: interpolations resolved and the env backend made explicit."""
+    resolved = OmegaConf.to_container(cfg, resolve=True)
+    resolved["env"]["backend"] = backend
+    return resolved
+
+
 def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, Any]:
     """Run one training run described by ``cfg`` and write its run folder; returns the summary."""
     start = time.perf_counter()
@@ -54,11 +108,7 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
     train_env = envs.make(env_cfg.name, env_cfg.backend, cfg.num_envs, env_cfg.episode_length)
     eval_env = envs.make(env_cfg.name, env_cfg.backend, cfg.eval.episodes, env_cfg.episode_length)
     agent = make_acer(train_env, plan.algo)
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    resolved = OmegaConf.to_container(cfg, resolve=True)
-    resolved["env"]["backend"] = train_env.backend
-    write_atomic(run_dir / "config.yaml", OmegaConf.to_yaml(OmegaConf.create(resolved)))
+    folder = RunFolder(run_dir, resolved_config(cfg, train_env.backend))
 
     key = jax.random.PRNGKey(cfg.seed)
     init_key, eval_key = jax.random.split(key)
@@ -83,11 +133,9 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
         f"{train_env.obs_size}, act {train_env.action_size}) | algo {cfg.algo.name} | num_envs {train_env.num_envs}"
         f" | {plan.env_steps} env steps | replay ratio {replay_ratio:g} updates/env step "
         f"({plan.algo.updates_per_cycle} per {plan.algo.vector_steps_per_cycle} vector steps) | buffer "
-        f"{replay_bytes(state.replay) / 2**20:.1f} MiB | compile {compile_s:.1f} s | run dir {run_dir}"
+        f"{replay_bytes(state.replay) / 2**20:.1f} MiB | compile {compile_s:.1f} s | run dir {folder.path}"
     )
 
-    evaluations: list[dict] = []
-    metric_rows: list[dict] = []
     train_s = eval_s = 0.0
 
     def run_evaluation(index: int, step: int) -> dict:
@@ -95,18 +143,7 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
         eval_start = time.perf_counter()
         result = jax.device_get(compiled_eval(state.actor_params, jax.random.fold_in(eval_key, index)))
         eval_s += time.perf_counter() - eval_start
-        returns = np.asarray(result.returns, np.float64)
-        row = {
-            "step": step,
-            "return_mean": float(returns.mean()),
-            "return_std": float(returns.std()),
-            "episode_length_mean": float(np.mean(result.lengths)),
-            "return_min": float(returns.min()),
-            "return_max": float(returns.max()),
-        }
-        evaluations.append(row)
-        write_atomic(run_dir / "evaluations.csv", csv_text(EVALUATION_COLUMNS, evaluations))
-        return row
+        return folder.add_evaluation(step, result.returns, result.lengths)
 
     last_eval = run_evaluation(0, 0)
     for chunk in range(1, plan.num_chunks + 1):
@@ -116,12 +153,7 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
         train_s += time.perf_counter() - chunk_start
         step = chunk * plan.steps_per_chunk
         _check_finite(metrics, step)
-        episodes = metrics.pop("finished_episodes")
-        return_sum = metrics.pop("finished_return_sum")
-        metric_rows.append({"step": step, "train_return_mean": return_sum / episodes if episodes else math.nan,
-                            "train_episodes": int(episodes),
-                            "wall_s": round(time.perf_counter() - start, 3), **metrics})
-        write_atomic(run_dir / "metrics.csv", csv_text(list(metric_rows[0]), metric_rows))
+        folder.add_metrics(step, metrics, wall_s=time.perf_counter() - start, train_s=train_s)
         last_eval = run_evaluation(chunk, step)
         if cfg.logger.progress:
             steps_per_s = step / train_s
@@ -133,19 +165,15 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
                 f"updates {int(jax.device_get(state.updates))}"
             )
 
-    summary = {
-        "final_return": last_eval["return_mean"],
-        "aulc": metrics_lib.aulc([r["step"] for r in evaluations], [r["return_mean"] for r in evaluations]),
-        "env_steps": plan.env_steps,
-        "updates": int(jax.device_get(state.updates)),
-        "wall_s": time.perf_counter() - start,
-        "compile_s": compile_s,
-        "train_s": train_s,
-        "eval_s": eval_s,
-        "env_steps_per_s": plan.env_steps / train_s,
-        "num_evaluations": len(evaluations),
-    }
-    write_atomic(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
+    summary = folder.finish(
+        env_steps=plan.env_steps,
+        updates=int(jax.device_get(state.updates)),
+        wall_s=time.perf_counter() - start,
+        compile_s=compile_s,
+        train_s=train_s,
+        eval_s=eval_s,
+        env_steps_per_s=plan.env_steps / train_s,
+    )
     log(f"done | final return {summary['final_return']:.2f} | AULC {summary['aulc']:.2f} | "
         f"{summary['env_steps_per_s']:.0f} env steps/s | wall {_format_duration(summary['wall_s'])}")
     return summary
