@@ -12,6 +12,7 @@ CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "configs")
 # A run that takes seconds: a small Brax env, small networks, a short budget.
 TINY = [
     "env=inverted_pendulum",
+    "env.backend=generalized",
     "num_envs=4",
     "total_timesteps=1200",
     "eval.interval=400",

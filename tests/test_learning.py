@@ -14,6 +14,7 @@ from susacer_jax.train import train
 
 LEARNING = [
     "env=inverted_pendulum",
+    "env.backend=generalized",
     "num_envs=8",
     "total_timesteps=30000",
     "eval.interval=5000",

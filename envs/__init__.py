@@ -1,0 +1,108 @@
+"""Environment layer: `make(name, backend, num_envs, episode_length) -> VecEnv`.
+
+Example:
+    venv = envs.make("hopper", num_envs=64)
+    state = venv.reset(jax.random.PRNGKey(0))
+    state, result = jax.jit(venv.step)(state, action)  # action: [64, venv.action_size]
+"""
+
+from __future__ import annotations
+
+import functools
+import numbers
+import os
+from pathlib import Path
+
+from envs.core import BACKENDS, BRAX_BACKENDS, ENV_NAMES, EnvState, StepResult, VecEnv
+
+__all__ = [
+    "BACKENDS",
+    "DEFAULT_BACKEND",
+    "ENV_NAMES",
+    "EnvState",
+    "StepResult",
+    "VecEnv",
+    "enable_compilation_cache",
+    "make",
+]
+
+# Backend used when `make(..., backend=None)`: the fastest in env steps/s at num_envs=64 on this machine's
+# 2 CPU cores (benchmarks/bench_env_backends.py, best of 5 scans of 100 zero-action steps, shared CPU):
+#
+#   env.steps/s               mjx  generalized  positional   spring
+#   ant                      4523         4950        2725    11785
+#   halfcheetah              1782         2631        2158     7712
+#   hopper                   8128         8769       20146    58174
+#   walker2d                 1621         4783        8958    24599
+#   inverted_pendulum       61764        51919       48731   142004   (spring/positional: dt 0.02, else 0.04)
+#   inverted_double_pendulum 63714       28533       23564    60981   (a rerun, best of 10: mjx 67170, spring 61456)
+#
+# Spring is the cheapest and least accurate Brax physics (joints as stiff springs, impulse contacts); pass
+# backend="generalized" or "mjx" explicitly where physical fidelity matters more than speed, and re-measure
+# on a GPU, where the ranking differs.
+DEFAULT_BACKEND: dict[str, str] = {
+    "ant": "spring",
+    "halfcheetah": "spring",
+    "hopper": "spring",
+    "walker2d": "spring",
+    "inverted_pendulum": "spring",
+    "inverted_double_pendulum": "mjx",
+}
+
+DEFAULT_CACHE_DIR = Path("~/.cache/susacer_jax/jax")
+
+
+def _check_choice(field: str, value: object, allowed: tuple[str, ...]) -> None:
+    if value not in allowed:
+        raise ValueError(f"env.{field}={value!r} is not one of: {', '.join(allowed)}")
+
+
+def _check_positive_int(field: str, value: object) -> None:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+        raise ValueError(f"env.{field}={value!r} must be an integer >= 1")
+
+
+def make(name: str, backend: str | None = None, num_envs: int = 1, episode_length: int = 1000) -> VecEnv:
+    """`num_envs` auto-resetting copies of env `name` on `backend` (None: DEFAULT_BACKEND[name]).
+
+    Raises ValueError (one line naming the field) on bad input, before building anything.
+    Identical arguments return the same VecEnv, so jitted functions of it are compiled once.
+    """
+    _check_choice("name", name, ENV_NAMES)
+    if backend is None:
+        backend = DEFAULT_BACKEND[name]
+    _check_choice("backend", backend, BACKENDS)
+    _check_positive_int("num_envs", num_envs)
+    _check_positive_int("episode_length", episode_length)
+    return _make_validated(name, backend, int(num_envs), int(episode_length))
+
+
+@functools.cache
+def _make_validated(name: str, backend: str, num_envs: int, episode_length: int) -> VecEnv:
+    if backend in BRAX_BACKENDS:
+        from envs import brax_env  # deferred so `import envs` stays cheap (brax takes ~2 s to import)
+
+        return brax_env.make_vec_env(name, backend, num_envs, episode_length)
+    # Host backends (e.g. "pybullet", "mujoco": CPU simulators behind jax.pure_callback) dispatch here,
+    # once their names are added to BACKENDS in envs/core.py.
+    raise AssertionError(f"backend {backend!r} is listed in BACKENDS but has no builder")
+
+
+def enable_compilation_cache(path: str | os.PathLike | None = None, min_compile_time_secs: float = 0.0) -> Path:
+    """Turns on JAX's persistent compilation cache, so a rerun loads compiled env steps from disk.
+
+    path: None -> $SUSACER_JAX_CACHE if set, else ~/.cache/susacer_jax/jax. Returns the directory used.
+    min_compile_time_secs: only programs that took at least this long to compile are stored.
+    Works whether or not JAX has compiled anything yet in this process.
+    """
+    import jax
+    from jax.experimental.compilation_cache import compilation_cache
+
+    cache_dir = Path(path or os.environ.get("SUSACER_JAX_CACHE") or DEFAULT_CACHE_DIR).expanduser()
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", str(cache_dir))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_compile_time_secs))
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    # JAX decides once per process, at its first compile, whether the cache is on; make it decide again.
+    compilation_cache.reset_cache()
+    return cache_dir

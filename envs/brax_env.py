@@ -1,0 +1,153 @@
+"""Brax adapter: one bare Brax env turned into a batched, auto-resetting `VecEnv`.
+
+Brax's own EpisodeWrapper/AutoResetWrapper are deliberately not used: AutoResetWrapper overwrites the
+observation of a finished episode with the reset one, and the training loop needs that final observation
+to bootstrap truncated episodes. Episode counting and resets are done here instead.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from envs.core import BRAX_BACKENDS, EnvState, StepResult, VecEnv
+
+RESET_MODES = ("cond", "where")
+
+
+@functools.cache
+def load_brax_env(name: str, backend: str) -> Any:
+    """The bare `brax.envs.Env` for (name, backend), built once per process.
+
+    Building parses the MJCF and converts the model to JAX arrays (about 1 s on CPU, mostly tiny
+    compiles of array copies); caching also lets every VecEnv of one env share the same `sys` constants.
+    """
+    if backend not in BRAX_BACKENDS:
+        raise ValueError(f"env.backend={backend!r} is not one of: {', '.join(BRAX_BACKENDS)}")
+    import brax.envs  # deferred: importing brax costs ~2 s and host backends never need it
+
+    return brax.envs.get_environment(name, backend=backend)
+
+
+def _split_per_env(keys: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """[num_envs] keys -> ([num_envs] keys to carry, [num_envs] keys to use now)."""
+    pairs = jax.vmap(jax.random.split)(keys)  # [num_envs, 2] keys
+    return pairs[:, 0], pairs[:, 1]
+
+
+def _select_envs(mask: jax.Array, if_true: Any, if_false: Any) -> Any:
+    """Per-env choice between two batched pytrees. mask: [num_envs] bool; leaves [num_envs, ...]."""
+
+    def select(a: jax.Array, b: jax.Array) -> jax.Array:
+        return jnp.where(mask.reshape(mask.shape + (1,) * (a.ndim - 1)), a, b)
+
+    return jax.tree.map(select, if_true, if_false)
+
+
+def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, reset_mode: str = "cond") -> VecEnv:
+    """Batched Brax env. Inputs are assumed validated by `envs.make`.
+
+    reset_mode: how ended episodes are reset inside `step`.
+      "cond":  compute the batched reset only on steps where some env ended (a real `lax.cond` at the
+               batch level; inside a vmap it would turn into a select and always run).
+      "where": always compute the reset and select it per env.
+    "cond" is the default because it was never slower here (2 CPU cores, num_envs=64, spring backend,
+    env steps/s): hopper 61.8k vs 27.7k when few envs end per step and 41.4k vs 40.7k when every env
+    ends every step (episode_length=1); ant 9.1k vs 6.9k and 12.4k vs 11.4k. On a GPU, XLA may read the
+    predicate back to the host to pick the branch, so "where" may win there: re-measure with
+    `bench_env_backends.py --reset-mode`.
+    """
+    if reset_mode not in RESET_MODES:
+        raise ValueError(f"reset_mode={reset_mode!r} is not one of: {', '.join(RESET_MODES)}")
+    brax_env = load_brax_env(name, backend)
+
+    # Brax's `env.observation_size` runs `reset` op by op, compiling each of its hundreds of tiny ops
+    # separately: 11 s (inverted_pendulum) to 51 s (ant, mjx) on this CPU. Tracing it costs ~1 s.
+    physics_spec = jax.eval_shape(brax_env.reset, jax.random.PRNGKey(0))
+    obs_size = physics_spec.obs.shape[-1]
+    action_size = brax_env.action_size
+    dt = float(brax_env.dt)
+    # Brax envs take actions in [-1, 1] and scale them to the actuator ranges themselves.
+    action_low, action_high = -1.0, 1.0
+
+    batched_reset = jax.vmap(brax_env.reset)  # keys [num_envs] -> physics [num_envs, ...]
+    batched_step = jax.vmap(brax_env.step)  # physics [num_envs, ...], action [num_envs, act] -> physics
+
+    def pin_dtypes(physics: Any) -> Any:
+        # Some envs return Python floats after a step (inverted_pendulum: reward=1.0), which vmap turns
+        # into weak-typed arrays; pinning every leaf to its reset dtype keeps scan carries and both
+        # `cond` branches the same type.
+        return jax.tree.map(lambda x, spec: x.astype(spec.dtype), physics, physics_spec)
+
+    def reset(key: jax.Array) -> EnvState:
+        """key: one PRNG key -> EnvState with num_envs independently randomised episodes."""
+        env_keys, reset_keys = _split_per_env(jax.random.split(key, num_envs))
+        physics = pin_dtypes(batched_reset(reset_keys))
+        return EnvState(
+            physics=physics,
+            obs=physics.obs.astype(jnp.float32),
+            episode_step=jnp.zeros(num_envs, jnp.int32),
+            key=env_keys,
+        )
+
+    def reset_where_ended(ended: jax.Array, physics: Any, reset_keys: jax.Array) -> Any:
+        return _select_envs(ended, pin_dtypes(batched_reset(reset_keys)), physics)
+
+    def step(state: EnvState, action: jax.Array) -> tuple[EnvState, StepResult]:
+        """action: [num_envs, action_size], any real values (clipped here, as PyBullet does)."""
+        if action.shape != (num_envs, action_size):
+            raise ValueError(f"action.shape={action.shape} must be {(num_envs, action_size)} for {name}")
+        action = jnp.clip(action, action_low, action_high)
+        stepped = pin_dtypes(batched_step(state.physics, action))
+
+        terminated = stepped.done > 0.5  # brax's done is a float 0/1
+        episode_step = state.episode_step + 1
+        truncated = (episode_step >= episode_length) & ~terminated
+        ended = terminated | truncated
+
+        # Keys advance every step (a few threefry calls, negligible next to the physics), so a reset
+        # never reuses a key, and both reset modes draw the same episodes.
+        keys, reset_keys = _split_per_env(state.key)
+        if reset_mode == "cond":
+            physics = jax.lax.cond(
+                jnp.any(ended),
+                lambda p: reset_where_ended(ended, p, reset_keys),
+                lambda p: p,
+                stepped,
+            )
+        else:
+            physics = reset_where_ended(ended, stepped, reset_keys)
+
+        next_obs = physics.obs.astype(jnp.float32)
+        next_state = EnvState(
+            physics=physics,
+            obs=next_obs,
+            episode_step=jnp.where(ended, 0, episode_step).astype(jnp.int32),
+            key=keys,
+        )
+        result = StepResult(
+            obs=next_obs,
+            reward=stepped.reward.astype(jnp.float32),
+            terminated=terminated,
+            truncated=truncated,
+            final_obs=stepped.obs.astype(jnp.float32),
+        )
+        return next_state, result
+
+    return VecEnv(
+        name=name,
+        backend=backend,
+        num_envs=num_envs,
+        obs_size=obs_size,
+        action_size=action_size,
+        episode_length=episode_length,
+        dt=dt,
+        reset=reset,
+        step=step,
+        raw_step=batched_step,
+        action_low=action_low,
+        action_high=action_high,
+    )

@@ -1,0 +1,66 @@
+"""The environment interface the training loop is written against.
+
+Every backend (Brax on accelerators now, host simulators such as PyBullet later) produces a `VecEnv`:
+a bundle of pure, jittable functions over batched pytrees plus the static facts about the env.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+
+ENV_NAMES = ("ant", "halfcheetah", "hopper", "walker2d", "inverted_pendulum", "inverted_double_pendulum")
+
+# Physics pipelines of Brax (all jittable, run on the JAX device).
+BRAX_BACKENDS = ("mjx", "generalized", "positional", "spring")
+
+# Every backend `envs.make` accepts. Host backends ("pybullet", "mujoco") are appended here when they exist.
+BACKENDS = BRAX_BACKENDS
+
+
+class EnvState(NamedTuple):
+    """Everything that changes between steps; every leaf is batched over num_envs."""
+
+    physics: Any  # the backend's own state pytree (for Brax: brax.envs.State), leaves [num_envs, ...]
+    obs: jax.Array  # [num_envs, obs_dim] float32, the observation to act on now
+    episode_step: jax.Array  # [num_envs] int32, steps taken in the current episode
+    key: jax.Array  # [num_envs] PRNG keys (raw uint32 keys are [num_envs, 2]), consumed by auto-resets
+
+
+class StepResult(NamedTuple):
+    """What one batched step reports; the transition is (state.obs, action, reward, final_obs)."""
+
+    obs: jax.Array  # [num_envs, obs_dim] float32, observation to act on next (the reset obs where an episode ended)
+    reward: jax.Array  # [num_envs] float32
+    terminated: jax.Array  # [num_envs] bool: the MDP ended (fell over); bootstrap with 0
+    truncated: jax.Array  # [num_envs] bool: time limit hit and not terminated; bootstrap from final_obs
+    final_obs: jax.Array  # [num_envs, obs_dim] float32, the observation this step reached (equals obs
+    #                       unless the episode ended, where obs is already the next episode's first one)
+
+
+@dataclasses.dataclass(frozen=True)
+class VecEnv:
+    """`num_envs` copies of one environment, stepped in lockstep, resetting themselves when they end.
+
+    reset(key) -> EnvState                       key: one PRNG key; pure, jittable
+    step(state, action) -> (EnvState, StepResult) action: [num_envs, action_size], clipped to
+                                                  [action_low, action_high] inside; pure, jittable
+    raw_step(physics, action) -> physics          the backend's batched step alone: no clipping, no
+                                                  auto-reset, no bookkeeping (benchmarks, tests)
+    """
+
+    name: str
+    backend: str
+    num_envs: int
+    obs_size: int
+    action_size: int
+    episode_length: int
+    dt: float  # simulated seconds per env step
+    reset: Callable[[jax.Array], EnvState]
+    step: Callable[[EnvState, jax.Array], tuple[EnvState, StepResult]]
+    raw_step: Callable[[Any, jax.Array], Any]
+    action_low: float = -1.0
+    action_high: float = 1.0

@@ -1,0 +1,710 @@
+"""Host backends: Gymnasium simulators (PyBullet, MuJoCo) on the CPU host, behind `jax.experimental.io_callback`.
+
+    venv = make_host_vec_env("hopper", "pybullet", num_envs=8)
+    state = jax.jit(venv.reset)(jax.random.PRNGKey(0))
+    state, result = jax.jit(venv.step)(state, action)     # also inside lax.scan: one callback per vector step
+    host_env_of(venv).close()                              # or close_all(); atexit does it too
+
+The simulators are stateful objects on the host, so `reset`/`step` are jittable (also inside `lax.scan`,
+`while_loop`, `cond`) but not pure: each call advances the host, and they cannot be vmapped (ordered callback).
+`EnvState.physics` is only a tag, int32 [num_envs, 2] = (host env instance id, host step counter); `step` checks
+it and raises on a stale state (an old state stepped again, another env's state, a restored checkpoint) instead
+of silently continuing a different history. A host env cannot branch or rewind; `reset(key)` always works.
+
+Seeding: `reset(key)` draws one uint32 seed s from `key` and resets sub-env i with seed s + i (Gymnasium's
+vector-env convention), so sub-envs get distinct seeds, sub-env i sees the same episodes whatever num_envs is,
+and a run is reproducible from its key; the auto-resets inside `step` continue each sub-env's seeded RNG.
+`EnvState.key` holds [num_envs] keys that the host backend never consumes (kept for the interface).
+
+Episodes: `gym.make(env_id, max_episode_steps=episode_length)` (Gymnasium's TimeLimit), env checker off. Ended
+sub-envs are reset by the host in the same step (Gymnasium's AutoresetMode.SAME_STEP semantics, done here):
+`obs` is the next episode's first observation, `final_obs` the true final one; `truncated` = the time limit was
+hit and the MDP did not terminate. Actions are clipped to the action space bounds inside the jitted `step`,
+before they reach the simulator. Observations are returned as float32 (MuJoCo's float64 is cast).
+
+Processes: one env steps in this process (no IPC). For num_envs > 1 (`default_workers`), the envs are split
+evenly over min(num_envs, cores) processes: this one plus worker processes. Per vector step the parent sends
+each worker one bytes message (its actions) over a socket, steps its own share meanwhile, and reads one message
+back per worker (obs | final_obs | reward, terminated, truncated as float32 rows): no pickling, no per-env
+messages, one io_callback per vector step whose single input packs the tag and the action bits (io_callback
+pays ~50 us per input array). benchmarks/bench_host_env.py measures this against Gymnasium's Sync/AsyncVectorEnv
+and other layouts. Workers are fresh interpreters that load this file by path (no JAX import, no re-import of
+the parent's __main__, so no `if __name__ == "__main__"` guard is needed), run in their own session (a terminal
+Ctrl-C reaches the parent only), and exit when their socket closes (the parent died, even by SIGKILL). They are
+shut down by `HostVecEnv.close()` (`host_env_of(venv).close()`), `close_all()`, at interpreter exit, at garbage
+collection, and whenever a host call fails (worker error, dead worker, timeout, Ctrl-C mid-step); a closed env
+raises HostEnvError, a dead worker raises HostEnvError naming it, a silent one after `timeout_s`.
+"""
+
+from __future__ import annotations
+
+import atexit
+import contextlib
+import itertools
+import numbers
+import os
+import select
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import traceback
+import weakref
+from collections.abc import Iterator
+from multiprocessing.connection import Connection
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+# JAX is imported only where the VecEnv is built: worker processes load this file by path (not as part of the
+# `envs` package) and need only numpy, gymnasium and the simulators, so each starts in ~0.3 s instead of ~1.5 s.
+if TYPE_CHECKING:
+    from envs.core import VecEnv
+
+PYBULLET_IDS: dict[str, str] = {
+    "ant": "AntBulletEnv-v0",
+    "halfcheetah": "HalfCheetahBulletEnv-v0",
+    "hopper": "HopperBulletEnv-v0",
+    "walker2d": "Walker2DBulletEnv-v0",
+    "inverted_pendulum": "InvertedPendulumBulletEnv-v0",
+    "inverted_double_pendulum": "InvertedDoublePendulumBulletEnv-v0",
+}
+
+MUJOCO_IDS: dict[str, str] = {
+    "ant": "Ant-v5",
+    "halfcheetah": "HalfCheetah-v5",
+    "hopper": "Hopper-v5",
+    "walker2d": "Walker2d-v5",
+    "inverted_pendulum": "InvertedPendulum-v5",
+    "inverted_double_pendulum": "InvertedDoublePendulum-v5",
+}
+
+HOST_BACKENDS = ("pybullet", "mujoco")
+_BACKEND_IDS = {"pybullet": PYBULLET_IDS, "mujoco": MUJOCO_IDS}
+
+DEFAULT_TIMEOUT_S = 60.0  # longest a host call may wait for a worker's reply before giving up
+STARTUP_TIMEOUT_S = 120.0  # longest a worker may take to import and build its envs
+
+# Worker protocol: every message is one bytes object, a 4-byte header then a raw numpy payload.
+_STEP = b"STEP"  # + float32 actions [k, action_size]           -> _OK + float32 [k, 2 * obs_size + 3]
+_RESET = b"RSET"  # + int64 seeds [k]                            -> _OK + float32 [k, obs_size]
+_CLOSE = b"CLOS"  # (no payload, no reply)
+_OK = b"OK\0\0"
+_ERROR = b"ERR\0"  # + utf-8 traceback
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Sub-envs, in a worker process or in this one.
+
+
+def _import_gymnasium() -> Any:
+    import gymnasium
+
+    with contextlib.suppress(ImportError):
+        import pybullet_envs_gymnasium  # noqa: F401  (registers the *BulletEnv-v0 ids)
+    return gymnasium
+
+
+class _EnvGroup:
+    """k Gymnasium envs stepped in turn, with same-step auto-reset, writing into preallocated float32 rows."""
+
+    def __init__(self, env_id: str, num_envs: int, episode_length: int, make_kwargs: dict[str, Any]):
+        gym = _import_gymnasium()
+        self.envs = [
+            gym.make(env_id, max_episode_steps=episode_length, disable_env_checker=True, **make_kwargs)
+            for _ in range(num_envs)
+        ]
+        # One reset before anything else: PyBullet builds its scene (and dt) on the first reset, and every
+        # later seeded reset then starts from the same simulator history.
+        for env in self.envs:
+            env.reset(seed=0)
+        env = self.envs[0]
+        obs_space, act_space = env.observation_space, env.action_space
+        for field, space in (("observation_space", obs_space), ("action_space", act_space)):
+            if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1:
+                raise ValueError(f"{env_id}: {field}={space} must be a 1-D gymnasium.spaces.Box")
+        self.obs_size = int(obs_space.shape[0])
+        self.action_size = int(act_space.shape[0])
+        self.action_low = np.asarray(act_space.low, np.float32)
+        self.action_high = np.asarray(act_space.high, np.float32)
+        unwrapped = env.unwrapped
+        dt = getattr(unwrapped, "dt", None)  # MuJoCo envs
+        if dt is None and getattr(unwrapped, "scene", None) is not None:  # PyBullet: timestep * frame_skip
+            dt = unwrapped.scene.dt
+        self.dt = float("nan") if dt is None else float(dt)
+
+    def spec(self) -> dict[str, Any]:
+        return {
+            "obs_size": self.obs_size,
+            "action_size": self.action_size,
+            "action_low": self.action_low,
+            "action_high": self.action_high,
+            "dt": self.dt,
+        }
+
+    def reset(self, seeds: np.ndarray, out: np.ndarray) -> None:
+        """seeds: int [k]; out: float32 [k, obs_size]."""
+        for i, env in enumerate(self.envs):
+            out[i] = env.reset(seed=int(seeds[i]))[0]
+
+    def step(self, actions: np.ndarray, out: np.ndarray) -> None:
+        """actions: float32 [k, action_size]; out: float32 [k, 2 * obs_size + 3] = obs | final_obs | r, term, trunc."""
+        d = self.obs_size
+        for i, env in enumerate(self.envs):
+            final_obs, reward, terminated, truncated, _ = env.step(actions[i])
+            row = out[i]
+            row[d : 2 * d] = final_obs
+            row[2 * d] = reward
+            row[2 * d + 1] = terminated
+            row[2 * d + 2] = truncated and not terminated
+            row[:d] = env.reset()[0] if (terminated or truncated) else final_obs
+
+    def close(self) -> None:
+        for env in self.envs:
+            with contextlib.suppress(Exception):
+                env.close()
+
+
+@contextlib.contextmanager
+def _quiet_stderr() -> Iterator[None]:
+    """fd 2 to /dev/null for a moment (worker processes only: they are single-threaded and their own)."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
+
+
+def _worker_main(fd: int) -> None:
+    """A worker process: builds k envs, then serves STEP/RESET until CLOSE or until the parent's end closes."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when we stop
+    conn = Connection(fd)
+    try:
+        try:
+            env_id, num_envs, episode_length, make_kwargs, sys_path = conn.recv()
+            sys.path[:] = sys_path  # so that make_kwargs and custom entry points resolve as in the parent
+            with _quiet_stderr():  # PyBullet prints "pybullet build time" there; failures come back as tracebacks
+                group = _EnvGroup(env_id, num_envs, episode_length, make_kwargs)
+        except (EOFError, OSError):
+            return
+        except BaseException:
+            conn.send(("error", traceback.format_exc()))
+            return
+        conn.send(("ok", group.spec()))
+        try:
+            _serve(conn, group)
+        finally:
+            group.close()
+    finally:
+        conn.close()
+
+
+def _serve(conn: Connection, group: _EnvGroup) -> None:
+    k, d, a = len(group.envs), group.obs_size, group.action_size
+    step_out = np.empty((k, 2 * d + 3), np.float32)
+    reset_out = np.empty((k, d), np.float32)
+    while True:
+        try:
+            message = conn.recv_bytes()
+        except (EOFError, OSError):  # the parent is gone
+            return
+        command = message[:4]
+        if command == _CLOSE:
+            return
+        try:
+            if command == _STEP:
+                group.step(np.frombuffer(message, np.float32, offset=4).reshape(k, a), step_out)
+                reply = step_out
+            elif command == _RESET:
+                group.reset(np.frombuffer(message, np.int64, offset=4), reset_out)
+                reply = reset_out
+            else:
+                raise RuntimeError(f"unknown command {command!r}")
+        except Exception:
+            conn.send_bytes(_ERROR + traceback.format_exc().encode())
+            continue
+        conn.send_bytes(_OK + reply.tobytes())
+
+
+# A worker is a fresh interpreter that loads this file by path (no `envs` package, so no JAX, and no re-import
+# of the parent's __main__ as multiprocessing's spawn/forkserver would do) and serves one socket.
+_WORKER_BOOT = (
+    "import importlib.util, sys\n"
+    "spec = importlib.util.spec_from_file_location('_susacer_host_env_worker', sys.argv[1])\n"
+    "module = importlib.util.module_from_spec(spec)\n"
+    "spec.loader.exec_module(module)\n"
+    "module._worker_main(int(sys.argv[2]))\n"
+)
+
+
+def _start_worker_process() -> tuple[subprocess.Popen, Connection]:
+    parent_sock, child_sock = socket.socketpair()
+    try:
+        proc = subprocess.Popen(
+            [sys.executable, "-c", _WORKER_BOOT, os.path.abspath(__file__), str(child_sock.fileno())],
+            pass_fds=(child_sock.fileno(),),
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,  # PyBullet's C code prints "argv[0]=" there; stderr stays
+            start_new_session=True,  # Ctrl-C in a terminal reaches the parent only
+        )
+    except BaseException:
+        parent_sock.close()
+        raise
+    finally:
+        child_sock.close()  # the worker holds its own copy; the parent's would hide the worker's death
+    return proc, Connection(parent_sock.detach())
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The host env object (this process).
+
+_REGISTRY: weakref.WeakSet[HostVecEnv] = weakref.WeakSet()
+_INSTANCE_IDS = itertools.count(1)
+
+
+def _shutdown(procs: list[Any], conns: list[Any], local: list[_EnvGroup], timeout_s: float = 5.0) -> None:
+    """Stops workers (CLOSE, then SIGTERM, then SIGKILL, each after a wait), reaps them, closes pipes and envs."""
+    for conn in conns:
+        with contextlib.suppress(Exception):
+            conn.send_bytes(_CLOSE)
+    for proc in procs:
+        for stop, wait_s in ((None, timeout_s), (proc.terminate, 1.0), (proc.kill, 5.0)):
+            with contextlib.suppress(Exception):
+                if stop is not None:
+                    stop()
+                proc.wait(wait_s)
+            if proc.poll() is not None:
+                break
+    for conn in conns:
+        with contextlib.suppress(Exception):
+            conn.close()
+    for group in local:
+        group.close()
+    procs.clear()
+    conns.clear()
+    local.clear()
+
+
+class HostEnvError(RuntimeError):
+    """A host env is closed, its worker failed or died, or a call used a state it cannot continue."""
+
+
+class HostVecEnv:
+    """num_envs Gymnasium envs on the host: `num_workers` worker processes, plus a share stepped in this process
+    when `share_with_host` (always when num_workers == 0). The envs are split as evenly as possible.
+
+    Methods take and return numpy arrays: `host_reset`/`host_step` are what the VecEnv's io_callbacks call,
+    `raw_step` is the plain host step for benchmarks. Thread-safe (one lock): JAX may run callbacks on its threads.
+    """
+
+    def __init__(
+        self,
+        env_id: str,
+        num_envs: int,
+        episode_length: int,
+        num_workers: int,
+        share_with_host: bool = False,
+        make_kwargs: dict[str, Any] | None = None,
+        timeout_s: float = DEFAULT_TIMEOUT_S,
+    ):
+        self.env_id = env_id
+        self.num_envs = num_envs
+        self.episode_length = episode_length
+        self.num_workers = num_workers = min(num_workers, num_envs)
+        self.share_with_host = share_with_host = bool(share_with_host or num_workers == 0)
+        if share_with_host and num_workers == num_envs:
+            self.num_workers = num_workers = num_envs - 1
+        self.timeout_s = timeout_s
+        self.instance_id = next(_INSTANCE_IDS)
+        self._lock = threading.RLock()
+        self._closed_reason: str | None = None
+        self._counter = -1  # host steps since the last reset; -1: never reset
+        self._procs: list[subprocess.Popen] = []
+        self._conns: list[Connection] = []
+        self._pollers: list[select.poll] = []  # one per worker, reused (Connection.poll builds a selector per call)
+        self._local: list[_EnvGroup] = []
+        # Closes at garbage collection and at interpreter exit, without keeping `self` alive.
+        self._finalizer = weakref.finalize(self, _shutdown, self._procs, self._conns, self._local)
+        parts = num_workers + share_with_host
+        bounds = np.linspace(0, num_envs, parts + 1).round().astype(int)
+        slices = [slice(int(lo), int(hi)) for lo, hi in itertools.pairwise(bounds)]
+        self._worker_slices = slices[:num_workers]
+        self._local_slice = slices[-1] if share_with_host else slice(0, 0)
+        make_kwargs = dict(make_kwargs or {})
+        try:
+            for sl in self._worker_slices:  # start them all first: they build their envs in parallel
+                self._start_worker(sl.stop - sl.start, make_kwargs)
+            specs = []
+            if share_with_host:
+                k = self._local_slice.stop - self._local_slice.start
+                self._local.append(_EnvGroup(env_id, k, episode_length, make_kwargs))
+                specs.append(self._local[0].spec())
+            for index in range(num_workers):
+                status, payload = self._recv(index, STARTUP_TIMEOUT_S, pickled=True)
+                if status != "ok":
+                    raise HostEnvError(f"worker {index} of host env {env_id} failed to start:\n{payload}")
+                specs.append(payload)
+        except BaseException:
+            self.close("it failed to start")
+            raise
+        spec = specs[0]
+        self.obs_size: int = spec["obs_size"]
+        self.action_size: int = spec["action_size"]
+        self.action_low: np.ndarray = spec["action_low"]
+        self.action_high: np.ndarray = spec["action_high"]
+        self.dt: float = spec["dt"]
+        self._row = 2 * self.obs_size + 3
+        _REGISTRY.add(self)
+
+    def _start_worker(self, num_envs: int, make_kwargs: dict[str, Any]) -> None:
+        proc, conn = _start_worker_process()
+        self._procs.append(proc)
+        self._conns.append(conn)
+        poller = select.poll()
+        poller.register(conn.fileno(), select.POLLIN)
+        self._pollers.append(poller)
+        try:
+            conn.send((self.env_id, num_envs, self.episode_length, make_kwargs, list(sys.path)))
+        except (OSError, ValueError) as error:
+            raise HostEnvError(self._dead_worker_message(len(self._procs) - 1)) from error
+
+    # -- lifecycle ----------------------------------------------------------------------------------------------
+
+    @property
+    def closed(self) -> bool:
+        return self._closed_reason is not None
+
+    @property
+    def worker_pids(self) -> list[int]:
+        """Process ids of the live workers (empty once closed)."""
+        return [proc.pid for proc in self._procs]
+
+    def close(self, reason: str = "close() was called") -> None:
+        """Shuts the workers down and closes the envs (idempotent). Later calls raise HostEnvError."""
+        with self._lock:
+            if self._closed_reason is None:
+                self._closed_reason = reason
+            self._finalizer()
+        _REGISTRY.discard(self)
+
+    def __enter__(self) -> HostVecEnv:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        where = f"closed: {self._closed_reason}" if self.closed else f"{self.num_workers} workers"
+        if self.share_with_host and not self.closed:
+            where += f" + {self._local_slice.stop - self._local_slice.start} envs in this process"
+        return f"HostVecEnv({self.env_id!r}, num_envs={self.num_envs}, {where})"
+
+    def _check_open(self) -> None:
+        if self._closed_reason is not None:
+            raise HostEnvError(
+                f"host env {self.env_id} (num_envs={self.num_envs}) is closed ({self._closed_reason}); make a new one"
+            )
+
+    def _fail(self, error: BaseException) -> None:
+        first_line = (str(error).splitlines() or [""])[0]
+        self.close(f"a host call failed: {type(error).__name__}: {first_line}")
+
+    # -- pipes --------------------------------------------------------------------------------------------------
+
+    def _dead_worker_message(self, index: int) -> str:
+        proc = self._procs[index]
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(0.1)
+        status = "still running" if proc.returncode is None else f"exit code {proc.returncode}"
+        return f"worker {index} (pid {proc.pid}) of host env {self.env_id} died ({status})"
+
+    def _send(self, index: int, message: bytes) -> None:
+        try:
+            self._conns[index].send_bytes(message)
+        except (OSError, ValueError) as error:
+            raise HostEnvError(self._dead_worker_message(index)) from error
+
+    def _recv(self, index: int, timeout_s: float, pickled: bool = False) -> Any:
+        conn = self._conns[index]
+        try:
+            if not self._pollers[index].poll(1000 * timeout_s):  # readable, or EOF/error
+                raise HostEnvError(f"worker {index} of host env {self.env_id} sent no reply within {timeout_s} s")
+            return conn.recv() if pickled else conn.recv_bytes()
+        except (EOFError, OSError) as error:
+            raise HostEnvError(self._dead_worker_message(index)) from error
+
+    def _dispatch(self, header: bytes, payload: np.ndarray, out: np.ndarray) -> None:
+        """Sends rows of payload to the workers, runs this process's share meanwhile, then collects the rows of out."""
+        for index, sl in enumerate(self._worker_slices):
+            self._send(index, header + payload[sl].tobytes())
+        if self._local:
+            local = self._local[0]
+            if header == _STEP:
+                local.step(payload[self._local_slice], out[self._local_slice])
+            else:
+                local.reset(payload[self._local_slice], out[self._local_slice])
+        for index, sl in enumerate(self._worker_slices):
+            reply = self._recv(index, self.timeout_s)
+            if reply[:4] != _OK:
+                raise HostEnvError(f"worker {index} of host env {self.env_id} failed:\n{reply[4:].decode()}")
+            out[sl] = np.frombuffer(reply, np.float32, offset=4).reshape(out[sl].shape)
+
+    # -- host calls ---------------------------------------------------------------------------------------------
+
+    def _tag(self) -> np.ndarray:
+        tag = np.empty((self.num_envs, 2), np.int32)
+        tag[:, 0] = self.instance_id
+        tag[:, 1] = self._counter
+        return tag
+
+    def _check_tag(self, physics: np.ndarray) -> None:
+        instance, counter = int(physics[0, 0]), int(physics[0, 1])
+        if instance != self.instance_id:
+            raise HostEnvError(
+                f"EnvState.physics belongs to host env instance {instance}, not to this one "
+                f"({self.instance_id}, {self.env_id})"
+            )
+        if self._counter < 0:
+            raise HostEnvError(f"host env {self.env_id} was never reset; call reset(key) first")
+        if counter != self._counter:
+            raise HostEnvError(
+                f"stale EnvState: it is at host step {counter} but host env {self.env_id} is at step {self._counter}; "
+                "a host env cannot branch or rewind, so step only the latest state (or reset)"
+            )
+
+    def _step(self, actions: np.ndarray) -> np.ndarray:
+        actions = np.ascontiguousarray(actions, np.float32)
+        if actions.shape != (self.num_envs, self.action_size):
+            raise HostEnvError(f"actions.shape={actions.shape} must be {(self.num_envs, self.action_size)}")
+        packed = np.empty((self.num_envs, self._row), np.float32)
+        try:
+            self._dispatch(_STEP, actions, packed)
+        except BaseException as error:  # KeyboardInterrupt too: the pipes may hold unread replies now
+            self._fail(error)
+            raise
+        self._counter = (self._counter + 1) & 0x7FFFFFFF
+        return packed
+
+    def host_reset(self, seed: Any) -> tuple[np.ndarray, np.ndarray]:
+        """seed: uint32 scalar -> (physics int32 [n, 2], obs float32 [n, obs_size]); sub-env i gets seed + i."""
+        with self._lock:
+            self._check_open()
+            seeds = np.arange(self.num_envs, dtype=np.int64) + int(np.asarray(seed))
+            obs = np.empty((self.num_envs, self.obs_size), np.float32)
+            try:
+                self._dispatch(_RESET, seeds, obs)
+            except BaseException as error:
+                self._fail(error)
+                raise
+            self._counter = 0
+            return self._tag(), obs
+
+    def host_step(self, payload: Any) -> tuple[np.ndarray, np.ndarray]:
+        """payload int32 [n, 2 + act] = physics tag | bits of the float32 actions -> (physics, packed rows).
+
+        One input array, because io_callback pays ~50 us per input (a device_put each). Packed rows: float32
+        [n, 2 * obs_size + 3] = obs (after auto-reset) | final_obs | reward, terminated, truncated.
+        """
+        payload = np.asarray(payload)
+        with self._lock:
+            self._check_open()
+            self._check_tag(payload[:, :2])
+            packed = self._step(payload[:, 2:].view(np.float32))
+            return self._tag(), packed
+
+    def raw_step(self, physics: Any, action: Any) -> np.ndarray:
+        """The plain host step, for benchmarks: NOT jittable, numpy in/out, no clipping, results discarded.
+
+        Steps every sub-env once with `action` (float32 [n, act], as given) through the same pipes as `step`
+        (ended sub-envs are still reset: a host episode cannot be left ended). Returns the new physics tag; pass
+        it back in, or use `state._replace(physics=jnp.asarray(tag))` to go on with `step`.
+        """
+        with self._lock:
+            self._check_open()
+            self._check_tag(np.asarray(physics))
+            self._step(np.asarray(action))
+            return self._tag()
+
+
+def close_all() -> None:
+    """Closes every host env of this process (also run at interpreter exit)."""
+    for host in list(_REGISTRY):
+        host.close("close_all() was called")
+
+
+atexit.register(close_all)
+
+
+def host_env_of(venv: VecEnv) -> HostVecEnv:
+    """The HostVecEnv behind a VecEnv made here (for close(), worker_pids, ...)."""
+    host = getattr(venv.raw_step, "__self__", None)
+    if not isinstance(host, HostVecEnv):
+        raise ValueError(f"env.backend={venv.backend!r} is not a host env; host_env_of needs a VecEnv made here")
+    return host
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Builders.
+
+
+def _check_positive_int(field: str, value: object) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+        raise ValueError(f"env.{field}={value!r} must be an integer >= 1")
+    return int(value)
+
+
+def _available_cores() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def default_workers(num_envs: int) -> tuple[int, bool]:
+    """(num_workers, share_with_host) used when make_gym_vec_env gets num_workers=None.
+
+    One env, or one core: everything in this process (no IPC). Otherwise min(num_envs, cores) processes step
+    the envs: this one (it would only wait for the workers otherwise) and min(num_envs, cores) - 1 workers.
+    benchmarks/bench_host_env.py compares the layouts.
+    """
+    cores = _available_cores()
+    if num_envs == 1 or cores == 1:
+        return 0, True
+    return min(num_envs, cores) - 1, True
+
+
+def make_host_vec_env(name: str, backend: str, num_envs: int, episode_length: int = 1000, **kwargs: Any) -> VecEnv:
+    """`num_envs` auto-resetting copies of env `name` (e.g. "hopper") simulated on the host by `backend`.
+
+    backend: "pybullet" (PYBULLET_IDS, registered by `import pybullet_envs_gymnasium`) or "mujoco"
+    (Gymnasium's MuJoCo v5 envs, MUJOCO_IDS). kwargs go to make_gym_vec_env. Raises ValueError (one line
+    naming the field) on bad input, before starting anything.
+    """
+    if backend not in HOST_BACKENDS:
+        raise ValueError(f"env.backend={backend!r} is not one of: {', '.join(HOST_BACKENDS)}")
+    ids = _BACKEND_IDS[backend]
+    if name not in ids:
+        raise ValueError(f"env.name={name!r} is not one of: {', '.join(ids)} (backend {backend})")
+    return make_gym_vec_env(ids[name], num_envs, episode_length, name=name, backend=backend, **kwargs)
+
+
+def _check_env_id(env_id: object) -> None:
+    if not isinstance(env_id, str):
+        raise ValueError(f"env.env_id={env_id!r} must be a registered Gymnasium id (a str)")
+    try:
+        gym = _import_gymnasium()
+    except ImportError as error:
+        raise ValueError(f"env.env_id={env_id!r} needs gymnasium, which does not import: {error}") from None
+    try:
+        spec = gym.spec(env_id)
+    except Exception as error:
+        first_line = (str(error).splitlines() or [""])[0]
+        raise ValueError(f"env.env_id={env_id!r} is not a registered Gymnasium id: {first_line}") from None
+    if "mujoco" in str(spec.entry_point):
+        try:
+            import gymnasium.envs.mujoco  # noqa: F401
+            import mujoco  # noqa: F401
+        except ImportError as error:
+            raise ValueError(f"env.env_id={env_id!r} needs gymnasium[mujoco], which does not import: {error}") from None
+
+
+def make_gym_vec_env(
+    env_id: str,
+    num_envs: int,
+    episode_length: int = 1000,
+    *,
+    name: str | None = None,
+    backend: str = "gymnasium",
+    num_workers: int | None = None,
+    share_with_host: bool = False,
+    make_kwargs: dict[str, Any] | None = None,
+    timeout_s: float = DEFAULT_TIMEOUT_S,
+) -> VecEnv:
+    """A VecEnv over any registered Gymnasium id with 1-D Box observation and action spaces.
+
+    num_workers: None -> default_workers(num_envs); 0 -> every env in this process; k >= 1 -> k worker
+    processes (at most num_envs), plus a share in this process if share_with_host.
+    make_kwargs: extra gym.make arguments (picklable). timeout_s: longest wait for a worker's reply.
+    name/backend: what the VecEnv reports (default: env_id, "gymnasium").
+    """
+    _check_env_id(env_id)
+    num_envs = _check_positive_int("num_envs", num_envs)
+    episode_length = _check_positive_int("episode_length", episode_length)
+    if num_workers is None:
+        num_workers, share_with_host = default_workers(num_envs)
+    if isinstance(num_workers, bool) or not isinstance(num_workers, numbers.Integral) or num_workers < 0:
+        raise ValueError(f"env.num_workers={num_workers!r} must be None or an integer >= 0")
+    host = HostVecEnv(env_id, num_envs, episode_length, int(num_workers), share_with_host, make_kwargs, timeout_s)
+    return _vec_env(host, name or env_id, backend)
+
+
+def _vec_env(host: HostVecEnv, name: str, backend: str) -> VecEnv:
+    import jax
+    import jax.numpy as jnp
+    from jax.experimental import io_callback
+
+    from envs.core import EnvState, StepResult, VecEnv
+
+    n, d, a = host.num_envs, host.obs_size, host.action_size
+    low = np.asarray(host.action_low, np.float32)
+    high = np.asarray(host.action_high, np.float32)
+    physics_struct = jax.ShapeDtypeStruct((n, 2), jnp.int32)
+    obs_struct = jax.ShapeDtypeStruct((n, d), jnp.float32)
+    packed_struct = jax.ShapeDtypeStruct((n, 2 * d + 3), jnp.float32)
+
+    def reset(key: jax.Array) -> EnvState:
+        """key: one PRNG key -> EnvState; resets sub-env i with seed s + i, s a uint32 drawn from key."""
+        seed_key, carry_key = jax.random.split(key)
+        seed = jax.random.bits(seed_key, (), jnp.uint32)
+        physics, obs = io_callback(host.host_reset, (physics_struct, obs_struct), seed, ordered=True)
+        return EnvState(
+            physics=physics,
+            obs=obs,
+            episode_step=jnp.zeros(n, jnp.int32),
+            key=jax.random.split(carry_key, n),
+        )
+
+    def step(state: EnvState, action: jax.Array) -> tuple[EnvState, StepResult]:
+        """action: [num_envs, action_size], any real values (clipped here to the action space bounds)."""
+        if action.shape != (n, a):
+            raise ValueError(f"action.shape={action.shape} must be {(n, a)} for {name}")
+        action = jnp.clip(action.astype(jnp.float32), low, high)
+        payload = jnp.concatenate([state.physics, jax.lax.bitcast_convert_type(action, jnp.int32)], axis=1)
+        physics, packed = io_callback(host.host_step, (physics_struct, packed_struct), payload, ordered=True)
+        obs = packed[:, :d]
+        terminated = packed[:, 2 * d + 1] > 0.5
+        truncated = packed[:, 2 * d + 2] > 0.5
+        next_state = EnvState(
+            physics=physics,
+            obs=obs,
+            episode_step=jnp.where(terminated | truncated, 0, state.episode_step + 1).astype(jnp.int32),
+            key=state.key,
+        )
+        result = StepResult(
+            obs=obs,
+            reward=packed[:, 2 * d],
+            terminated=terminated,
+            truncated=truncated,
+            final_obs=packed[:, d : 2 * d],
+        )
+        return next_state, result
+
+    uniform = bool(np.all(low == low[0]) and np.all(high == high[0]))
+    return VecEnv(
+        name=name,
+        backend=backend,
+        num_envs=n,
+        obs_size=d,
+        action_size=a,
+        episode_length=host.episode_length,
+        dt=host.dt,
+        reset=reset,
+        step=step,
+        raw_step=host.raw_step,  # a bound method: host_env_of(venv) finds the host through it
+        # Scalar bounds for the VecEnv; if an env's bounds differ per dimension, `step` clips per dimension.
+        action_low=float(low[0]) if uniform else float(low.min()),
+        action_high=float(high[0]) if uniform else float(high.max()),
+    )

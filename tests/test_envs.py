@@ -1,0 +1,201 @@
+"""Tests of the env layer (envs/): input checks, shapes, auto-reset semantics, action clipping.
+
+Compiling a Brax step on CPU takes seconds (hopper ~20 s), so each env config is compiled once in a
+module fixture and the tests share it. Actions are built as float32 (not weakly typed Python floats), so
+they hit the same compiled step.
+"""
+
+from __future__ import annotations
+
+import brax.envs
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs
+from envs import brax_env
+
+PENDULUM_ENVS = 2
+HOPPER_ENVS = 3
+HOPPER_EPISODE = 5
+
+
+def jit_step_and_raw(venv: envs.VecEnv):
+    """One compile giving both the wrapped step and brax's raw step of the same physics and action."""
+
+    def step_and_raw(state, action):
+        next_state, result = venv.step(state, action)
+        return next_state, result, venv.raw_step(state.physics, action)
+
+    return jax.jit(step_and_raw)
+
+
+@pytest.fixture(scope="module")
+def pendulum():
+    venv = envs.make("inverted_pendulum", "generalized", num_envs=PENDULUM_ENVS, episode_length=1000)
+    return venv, jax.jit(venv.reset), jax.jit(venv.step)
+
+
+@pytest.fixture(scope="module")
+def hopper():
+    venv = envs.make("hopper", "generalized", num_envs=HOPPER_ENVS, episode_length=HOPPER_EPISODE)
+    return venv, jax.jit(venv.reset), jit_step_and_raw(venv)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"name": "foo"}, "name"),
+        ({"name": "hopper", "backend": "pybullet"}, "backend"),
+        ({"name": "hopper", "num_envs": 0}, "num_envs"),
+        ({"name": "hopper", "num_envs": 2.0}, "num_envs"),
+        ({"name": "hopper", "num_envs": True}, "num_envs"),
+        ({"name": "hopper", "episode_length": 0}, "episode_length"),
+    ],
+)
+def test_make_rejects_bad_input_with_one_line(kwargs, field):
+    loads_before = brax_env.load_brax_env.cache_info()
+    with pytest.raises(ValueError) as error:
+        envs.make(**kwargs)
+    message = str(error.value)
+    assert "\n" not in message
+    assert message.startswith(f"env.{field}=")
+    if field in ("name", "backend"):
+        allowed = envs.ENV_NAMES if field == "name" else envs.BACKENDS
+        assert message.endswith(", ".join(allowed))
+    assert brax_env.load_brax_env.cache_info() == loads_before  # rejected before building anything
+
+
+def test_make_defaults_and_caching():
+    assert set(envs.DEFAULT_BACKEND) == set(envs.ENV_NAMES)
+    assert set(envs.DEFAULT_BACKEND.values()) <= set(envs.BACKENDS)
+    venv = envs.make("inverted_pendulum", "generalized", num_envs=PENDULUM_ENVS, episode_length=1000)
+    # Same arguments, same object: jit caches keyed on venv.step stay warm.
+    assert envs.make("inverted_pendulum", "generalized", PENDULUM_ENVS, 1000) is venv
+    # The bare env: no brax EpisodeWrapper/AutoResetWrapper (they would overwrite the final obs).
+    bare = brax_env.load_brax_env("inverted_pendulum", "generalized")
+    assert isinstance(bare, brax.envs.PipelineEnv) and not isinstance(bare, brax.envs.Wrapper)
+
+
+@pytest.mark.parametrize("env_fixture", ["pendulum", "hopper"])
+def test_reset_and_step_shapes_and_dtypes(env_fixture, request):
+    venv, reset, step = request.getfixturevalue(env_fixture)
+    n, obs_size = venv.num_envs, venv.obs_size
+    assert (venv.obs_size, venv.action_size) == {"pendulum": (4, 1), "hopper": (11, 3)}[env_fixture]
+    assert venv.dt > 0 and (venv.action_low, venv.action_high) == (-1.0, 1.0)
+
+    state = reset(jax.random.PRNGKey(0))
+    assert state.obs.shape == (n, obs_size) and state.obs.dtype == jnp.float32
+    assert state.episode_step.shape == (n,) and state.episode_step.dtype == jnp.int32
+    assert jax.tree.leaves(state.physics)[0].shape[0] == n
+    assert not np.allclose(state.obs[0], state.obs[1])  # envs are randomised independently
+
+    state, result, *_ = step(state, jnp.zeros((n, venv.action_size)))
+    for field in ("obs", "final_obs"):
+        assert getattr(result, field).shape == (n, obs_size)
+        assert getattr(result, field).dtype == jnp.float32
+    assert result.reward.shape == (n,) and result.reward.dtype == jnp.float32
+    for field in ("terminated", "truncated"):
+        assert getattr(result, field).shape == (n,) and getattr(result, field).dtype == jnp.bool_
+    assert state.obs.dtype == jnp.float32 and state.episode_step.dtype == jnp.int32
+    np.testing.assert_array_equal(state.episode_step, np.ones(n))
+    np.testing.assert_array_equal(result.obs, state.obs)
+
+
+def test_truncation_keeps_final_obs(hopper):
+    venv, reset, step_and_raw = hopper
+    state = reset(jax.random.PRNGKey(1))
+    actions = jax.random.uniform(
+        jax.random.PRNGKey(2), (HOPPER_EPISODE, venv.num_envs, venv.action_size), minval=-0.3, maxval=0.3
+    )
+    for t in range(HOPPER_EPISODE):
+        state, result, raw_physics = step_and_raw(state, actions[t])
+        # Every step reports what brax's own step reached, whether or not it then reset.
+        np.testing.assert_allclose(result.final_obs, raw_physics.obs, rtol=1e-6, atol=1e-6)
+        assert not result.terminated.any(), "hopper should not fall in 5 small steps"
+        if t < HOPPER_EPISODE - 1:
+            assert not result.truncated.any()
+            np.testing.assert_array_equal(result.obs, result.final_obs)
+            np.testing.assert_array_equal(state.episode_step, np.full(venv.num_envs, t + 1))
+
+    assert result.truncated.all()
+    np.testing.assert_array_equal(state.episode_step, np.zeros(venv.num_envs))
+    np.testing.assert_array_equal(state.obs, result.obs)
+    assert np.all(np.abs(result.obs - result.final_obs).max(axis=1) > 1e-3)
+    np.testing.assert_array_equal(state.physics.done, np.zeros(venv.num_envs))  # a fresh episode
+
+
+def run_until_terminated(step, state, action, max_steps=200):
+    """Steps with a constant action until any env terminates; returns (state, result, steps taken)."""
+    for t in range(1, max_steps + 1):
+        state, result = step(state, action)
+        if result.terminated.any():
+            return state, result, t
+    raise AssertionError(f"no env terminated within {max_steps} steps")
+
+
+def test_termination_resets_with_fresh_randomness(pendulum):
+    venv, reset, step = pendulum
+    state = reset(jax.random.PRNGKey(3))
+    max_action = jnp.full((venv.num_envs, venv.action_size), venv.action_high, jnp.float32)
+    episode_starts = [np.asarray(state.obs)]
+    for _ in range(2):
+        state, result, steps = run_until_terminated(step, state, max_action)
+        assert steps > 1
+        assert result.terminated.all() and not result.truncated.any()  # same push: both fall together
+        assert np.all(np.abs(result.final_obs[:, 1]) > 0.2)  # the pole is past brax's 0.2 rad limit
+        assert np.all(np.abs(result.obs) < 0.02)  # reset obs: noise of +-0.01 around upright
+        np.testing.assert_array_equal(state.episode_step, np.zeros(venv.num_envs))
+        episode_starts.append(np.asarray(result.obs))
+
+    # Consecutive episodes in one slot start from different observations (a fresh key per reset).
+    for slot in range(venv.num_envs):
+        starts = [start[slot] for start in episode_starts]
+        for a in range(len(starts)):
+            for b in range(a + 1, len(starts)):
+                assert not np.allclose(starts[a], starts[b]), (slot, a, b)
+
+
+def test_actions_are_clipped(pendulum):
+    venv, reset, step = pendulum
+    state = reset(jax.random.PRNGKey(4))
+    shape = (venv.num_envs, venv.action_size)
+    for bound in (venv.action_high, venv.action_low):
+        clipped, _ = step(state, jnp.full(shape, bound, jnp.float32))
+        beyond, _ = step(state, jnp.full(shape, 5.0 * bound, jnp.float32))
+        jax.tree.map(np.testing.assert_array_equal, beyond.physics, clipped.physics)
+    moved, _ = step(state, jnp.full(shape, 0.5, jnp.float32))
+    assert not np.allclose(moved.obs, clipped.obs)  # the action does reach the physics
+
+
+def test_cond_and_where_resets_agree(pendulum):
+    """The two auto-reset strategies of brax_env give identical trajectories, resets included."""
+    venv, reset, step_by_cond = pendulum
+    by_where = brax_env.make_vec_env(venv.name, venv.backend, venv.num_envs, venv.episode_length, "where")
+    step_by_where = jax.jit(by_where.step)
+    action = jnp.full((venv.num_envs, venv.action_size), 0.8, jnp.float32)
+    state_c = state_w = reset(jax.random.PRNGKey(5))
+    terminations = 0
+    for _ in range(40):  # two falls of the pole under this push
+        state_c, result_c = step_by_cond(state_c, action)
+        state_w, result_w = step_by_where(state_w, action)
+        jax.tree.map(np.testing.assert_array_equal, (state_c, result_c), (state_w, result_w))
+        terminations += int(result_c.terminated.sum())
+    assert terminations >= 2 * venv.num_envs
+
+
+def test_enable_compilation_cache(tmp_path, monkeypatch):
+    previous = jax.config.jax_compilation_cache_dir
+    try:
+        monkeypatch.setenv("SUSACER_JAX_CACHE", str(tmp_path / "from_env"))
+        assert envs.enable_compilation_cache() == tmp_path / "from_env"
+        assert jax.config.jax_compilation_cache_dir == str(tmp_path / "from_env")
+        assert envs.enable_compilation_cache(tmp_path / "explicit") == tmp_path / "explicit"
+        jax.jit(lambda x: x * 3 + 1)(jnp.arange(3.0)).block_until_ready()
+        assert any((tmp_path / "explicit").iterdir())  # the compiled program was written
+    finally:
+        from jax.experimental.compilation_cache import compilation_cache
+
+        jax.config.update("jax_compilation_cache_dir", previous)
+        compilation_cache.reset_cache()
