@@ -13,10 +13,12 @@ import numbers
 import os
 from pathlib import Path
 
-from envs.core import BACKENDS, BRAX_BACKENDS, ENV_NAMES, EnvState, StepResult, VecEnv
+from envs.core import BACKENDS, BRAX_BACKENDS, ENV_NAMES, HOST_BACKENDS, EnvState, StepResult, VecEnv
 
 __all__ = [
     "BACKENDS",
+    "BRAX_BACKENDS",
+    "HOST_BACKENDS",
     "DEFAULT_BACKEND",
     "ENV_NAMES",
     "EnvState",
@@ -74,18 +76,19 @@ def make(name: str, backend: str | None = None, num_envs: int = 1, episode_lengt
     _check_choice("backend", backend, BACKENDS)
     _check_positive_int("num_envs", num_envs)
     _check_positive_int("episode_length", episode_length)
-    return _make_validated(name, backend, int(num_envs), int(episode_length))
+    if backend in HOST_BACKENDS:
+        # Not cached: a host env owns worker processes, and a closed one must not be handed out again.
+        from envs import host_env
+
+        return host_env.make_host_vec_env(name, backend, int(num_envs), int(episode_length))
+    return _make_brax(name, backend, int(num_envs), int(episode_length))
 
 
 @functools.cache
-def _make_validated(name: str, backend: str, num_envs: int, episode_length: int) -> VecEnv:
-    if backend in BRAX_BACKENDS:
-        from envs import brax_env  # deferred so `import envs` stays cheap (brax takes ~2 s to import)
+def _make_brax(name: str, backend: str, num_envs: int, episode_length: int) -> VecEnv:
+    from envs import brax_env  # deferred so `import envs` stays cheap (brax takes ~2 s to import)
 
-        return brax_env.make_vec_env(name, backend, num_envs, episode_length)
-    # Host backends (e.g. "pybullet", "mujoco": CPU simulators behind jax.pure_callback) dispatch here,
-    # once their names are added to BACKENDS in envs/core.py.
-    raise AssertionError(f"backend {backend!r} is listed in BACKENDS but has no builder")
+    return brax_env.make_vec_env(name, backend, num_envs, episode_length)
 
 
 def enable_compilation_cache(path: str | os.PathLike | None = None, min_compile_time_secs: float = 0.0) -> Path:

@@ -8,14 +8,14 @@ to bootstrap truncated episodes. Episode counting and resets are done here inste
 from __future__ import annotations
 
 import functools
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from envs.core import BRAX_BACKENDS, EnvState, StepResult, VecEnv
 
-RESET_MODES = ("cond", "where")
+RESET_MODES = ("pool", "cond", "where")
 
 
 @functools.cache
@@ -47,14 +47,27 @@ def _select_envs(mask: jax.Array, if_true: Any, if_false: Any) -> Any:
     return jax.tree.map(select, if_true, if_false)
 
 
-def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, reset_mode: str = "cond") -> VecEnv:
+class ResetPool(NamedTuple):
+    """One fresh, never used episode start per env slot (leaves [num_envs, ...]) and whether it was taken."""
+
+    physics: Any
+    used: jax.Array  # [num_envs] bool
+
+
+def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, reset_mode: str = "pool") -> VecEnv:
     """Batched Brax env. Inputs are assumed validated by `envs.make`.
 
     reset_mode: how ended episodes are reset inside `step`.
+      "pool":  (default) an ended env takes its slot's precomputed fresh start from `EnvState.reset_pool`, a
+               select; the whole pool is redrawn (one batched reset, under a batch-level `lax.cond`) only
+               when a slot ends whose start was already taken. Every episode still starts from its own fresh
+               random draw, but the reset runs about once per episode length instead of at every step where
+               some env ended. Hopper, spring, 64 envs, policy actions (bench_rollout.py): collect/raw
+               0.59 with "cond", see the README for "pool".
       "cond":  compute the batched reset only on steps where some env ended (a real `lax.cond` at the
                batch level; inside a vmap it would turn into a select and always run).
       "where": always compute the reset and select it per env.
-    "cond" is the default because it was never slower here (2 CPU cores, num_envs=64, spring backend,
+    "cond" was never slower than "where" here (2 CPU cores, num_envs=64, spring backend,
     env steps/s): hopper 61.8k vs 27.7k when few envs end per step and 41.4k vs 40.7k when every env
     ends every step (episode_length=1); ant 9.1k vs 6.9k and 12.4k vs 11.4k. On a GPU, XLA may read the
     predicate back to the host to pick the branch, so "where" may win there: re-measure with
@@ -82,15 +95,23 @@ def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, re
         # `cond` branches the same type.
         return jax.tree.map(lambda x, spec: x.astype(spec.dtype), physics, physics_spec)
 
+    def fresh_pool(keys: jax.Array) -> ResetPool:
+        return ResetPool(physics=pin_dtypes(batched_reset(keys)), used=jnp.zeros(num_envs, bool))
+
     def reset(key: jax.Array) -> EnvState:
         """key: one PRNG key -> EnvState with num_envs independently randomised episodes."""
         env_keys, reset_keys = _split_per_env(jax.random.split(key, num_envs))
         physics = pin_dtypes(batched_reset(reset_keys))
+        pool = None
+        if reset_mode == "pool":
+            env_keys, pool_keys = _split_per_env(env_keys)
+            pool = fresh_pool(pool_keys)
         return EnvState(
             physics=physics,
             obs=physics.obs.astype(jnp.float32),
             episode_step=jnp.zeros(num_envs, jnp.int32),
             key=env_keys,
+            reset_pool=pool,
         )
 
     def reset_where_ended(ended: jax.Array, physics: Any, reset_keys: jax.Array) -> Any:
@@ -111,7 +132,13 @@ def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, re
         # Keys advance every step (a few threefry calls, negligible next to the physics), so a reset
         # never reuses a key, and both reset modes draw the same episodes.
         keys, reset_keys = _split_per_env(state.key)
-        if reset_mode == "cond":
+        pool = state.reset_pool
+        if reset_mode == "pool":
+            # Redraw the pool before an ended env would take a start that another episode already used.
+            pool = jax.lax.cond(jnp.any(ended & pool.used), lambda p: fresh_pool(reset_keys), lambda p: p, pool)
+            physics = _select_envs(ended, pool.physics, stepped)
+            pool = pool._replace(used=pool.used | ended)
+        elif reset_mode == "cond":
             physics = jax.lax.cond(
                 jnp.any(ended),
                 lambda p: reset_where_ended(ended, p, reset_keys),
@@ -127,6 +154,7 @@ def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, re
             obs=next_obs,
             episode_step=jnp.where(ended, 0, episode_step).astype(jnp.int32),
             key=keys,
+            reset_pool=pool,
         )
         result = StepResult(
             obs=next_obs,

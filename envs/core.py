@@ -18,7 +18,10 @@ ENV_NAMES = ("ant", "halfcheetah", "hopper", "walker2d", "inverted_pendulum", "i
 BRAX_BACKENDS = ("mjx", "generalized", "positional", "spring")
 
 # Every backend `envs.make` accepts. Host backends ("pybullet", "mujoco") are appended here when they exist.
-BACKENDS = BRAX_BACKENDS
+# Host simulators (Gymnasium: PyBullet, MuJoCo), stepped on the CPU behind io_callback (envs/host_env.py).
+from envs.host_env import HOST_BACKENDS  # noqa: E402  (host_env imports no JAX at module level)
+
+BACKENDS = BRAX_BACKENDS + HOST_BACKENDS
 
 
 class EnvState(NamedTuple):
@@ -28,6 +31,7 @@ class EnvState(NamedTuple):
     obs: jax.Array  # [num_envs, obs_dim] float32, the observation to act on now
     episode_step: jax.Array  # [num_envs] int32, steps taken in the current episode
     key: jax.Array  # [num_envs] PRNG keys (raw uint32 keys are [num_envs, 2]), consumed by auto-resets
+    reset_pool: Any = None  # backend-specific precomputed fresh episode starts (Brax "pool" resets), or None
 
 
 class StepResult(NamedTuple):

@@ -171,9 +171,10 @@ def test_actions_are_clipped(pendulum):
 
 def test_cond_and_where_resets_agree(pendulum):
     """The two auto-reset strategies of brax_env give identical trajectories, resets included."""
-    venv, reset, step_by_cond = pendulum
+    venv, reset, _ = pendulum
+    by_cond = brax_env.make_vec_env(venv.name, venv.backend, venv.num_envs, venv.episode_length, "cond")
     by_where = brax_env.make_vec_env(venv.name, venv.backend, venv.num_envs, venv.episode_length, "where")
-    step_by_where = jax.jit(by_where.step)
+    reset, step_by_cond, step_by_where = jax.jit(by_cond.reset), jax.jit(by_cond.step), jax.jit(by_where.step)
     action = jnp.full((venv.num_envs, venv.action_size), 0.8, jnp.float32)
     state_c = state_w = reset(jax.random.PRNGKey(5))
     terminations = 0
@@ -183,6 +184,22 @@ def test_cond_and_where_resets_agree(pendulum):
         jax.tree.map(np.testing.assert_array_equal, (state_c, result_c), (state_w, result_w))
         terminations += int(result_c.terminated.sum())
     assert terminations >= 2 * venv.num_envs
+
+
+def test_pool_resets_take_fresh_never_used_starts(pendulum):
+    """Pool mode: every episode starts from its own fresh draw, also when a slot ends twice between redraws."""
+    venv, reset, step = pendulum
+    state = reset(jax.random.PRNGKey(6))
+    assert state.reset_pool is not None and not np.any(state.reset_pool.used)
+    starts = [np.asarray(state.obs)]
+    action = jnp.full((venv.num_envs, venv.action_size), venv.action_high, jnp.float32)
+    for _ in range(3):  # three falls in every slot: the second one must redraw the pool first
+        state, result, _ = run_until_terminated(step, state, action)
+        np.testing.assert_array_equal(state.obs, state.reset_pool.physics.obs)  # took the pool's start
+        assert np.all(state.reset_pool.used)
+        starts.append(np.asarray(result.obs))
+    flat = np.concatenate(starts)  # [4 * num_envs, obs_dim]: no two episodes share a start
+    assert len({tuple(row) for row in flat.round(7)}) == len(flat)
 
 
 def test_enable_compilation_cache(tmp_path, monkeypatch):
