@@ -47,7 +47,7 @@ def hopper():
     ("kwargs", "field"),
     [
         ({"name": "foo"}, "name"),
-        ({"name": "hopper", "backend": "pybullet"}, "backend"),
+        ({"name": "hopper", "backend": "bullet"}, "backend"),
         ({"name": "hopper", "num_envs": 0}, "num_envs"),
         ({"name": "hopper", "num_envs": 2.0}, "num_envs"),
         ({"name": "hopper", "num_envs": True}, "num_envs"),
