@@ -31,13 +31,13 @@ def mlp_forward_flops(sizes: list[int]) -> int:
     return sum(2 * a * b for a, b in zip(sizes[:-1], sizes[1:], strict=True))
 
 
-def update_floor_flops(n: int, batch: int) -> int:
+def update_floor_flops(n: int, batch: int, obs_dim: int = OBS_DIM, action_dim: int = ACTION_DIM) -> int:
     """Dense FLOPs of one update: forwards at every observation it needs, backwards at s_0 only.
 
     A backward pass costs two matmuls per layer (weights and inputs) except the first layer's input gradient.
     """
-    actor = [OBS_DIM, *HIDDEN, ACTION_DIM]
-    critic = [OBS_DIM, *HIDDEN, 1]
+    actor = [obs_dim, *HIDDEN, action_dim]
+    critic = [obs_dim, *HIDDEN, 1]
     total = 0
     for sizes, evaluations in ((actor, n), (critic, n + 1)):
         forward = mlp_forward_flops(sizes)
@@ -63,24 +63,24 @@ def matmul_rate(size: int = 1024, iters: int = 20) -> float:
     return 2 * size**3 * iters / best
 
 
-def filled_state(agent, n: int, capacity: int = 20_000) -> TrainState:
+def filled_state(agent, obs_dim: int, action_dim: int, capacity: int = 20_000) -> TrainState:
     """A train state whose buffer holds random steps (a quarter of them agent steps), as after warm-up."""
     keys = jax.random.split(jax.random.PRNGKey(1), 6)
     shape = (capacity, 1)
     data = replay_lib.Transition(
-        obs=jax.random.normal(keys[0], shape + (OBS_DIM,)),
-        action=jax.random.normal(keys[1], shape + (ACTION_DIM,)),
+        obs=jax.random.normal(keys[0], shape + (obs_dim,)),
+        action=jax.random.normal(keys[1], shape + (action_dim,)),
         reward=jax.random.normal(keys[2], shape),
         terminated=jax.random.uniform(keys[3], shape) < 0.002,
         truncated=jnp.zeros(shape, bool),
-        next_obs=jax.random.normal(keys[4], shape + (OBS_DIM,)),
+        next_obs=jax.random.normal(keys[4], shape + (obs_dim,)),
         new=jax.random.uniform(keys[5], shape) < 0.25,
         forced=jnp.zeros(shape, bool),
         log_prob=jnp.full(shape, -5.0),
         p=jnp.full(shape, 0.5),
     )
     buffer = replay_lib.ReplayState(data=data, cursor=jnp.zeros((), jnp.int32), size=jnp.asarray(capacity, jnp.int32))
-    obs = jnp.zeros((1, OBS_DIM))
+    obs = jnp.zeros((1, obs_dim))
     actor_params = agent.actor.init(jax.random.PRNGKey(2), obs)
     critic_params = agent.critic.init(jax.random.PRNGKey(3), obs)
     return TrainState(
@@ -90,7 +90,7 @@ def filled_state(agent, n: int, capacity: int = 20_000) -> TrainState:
         critic_opt_state=agent.optimizer.init(critic_params),
         replay=buffer,
         env_state=None,
-        sustain=init_sustain_state(1, ACTION_DIM),
+        sustain=init_sustain_state(1, action_dim),
         episode_return=jnp.zeros((1,)),
         env_steps=jnp.asarray(20_000, jnp.int32),
         updates=jnp.zeros((), jnp.int32),
@@ -100,10 +100,11 @@ def filled_state(agent, n: int, capacity: int = 20_000) -> TrainState:
     )
 
 
-def time_update(n: int, iters: int) -> dict:
-    spec = types.SimpleNamespace(action_size=ACTION_DIM, num_envs=1)  # the update needs no environment
+def time_update(n: int, iters: int, obs_dim: int = OBS_DIM, action_dim: int = ACTION_DIM) -> dict:
+    """Best-of-5 milliseconds per update (a scan of ``iters`` updates) and the update's floor GFLOP."""
+    spec = types.SimpleNamespace(action_size=action_dim, num_envs=1)  # the update needs no environment
     agent = make_acer(spec, AcerConfig(n=n, batch_size=BATCH, hidden_sizes=HIDDEN))
-    state = filled_state(agent, n)
+    state = filled_state(agent, obs_dim, action_dim)
 
     @jax.jit
     def many_updates(state):
@@ -116,7 +117,7 @@ def time_update(n: int, iters: int) -> dict:
         start = time.perf_counter()
         state = jax.block_until_ready(compiled(state))
         best = min(best, time.perf_counter() - start)
-    return {"update_ms": 1e3 * best / iters, "floor_gflop": update_floor_flops(n, BATCH) / 1e9}
+    return {"update_ms": 1e3 * best / iters, "floor_gflop": update_floor_flops(n, BATCH, obs_dim, action_dim) / 1e9}
 
 
 def main():

@@ -8,7 +8,7 @@ defaults:
   - experiment: null
 
 num_envs: 64            # parallel training environments
-total_timesteps: 2000000  # environment steps, summed over environments (rounded up to whole evaluation intervals)
+total_timesteps: 1000000  # environment steps, summed over environments (rounded up to whole evaluation intervals)
 seed: 0
 
 eval:
