@@ -1,6 +1,7 @@
 """Turn run folders into paper-style tables and learning-curve plots.
 
     python -m susacer_jax.report RUN_DIR [RUN_DIR ...] [--out DIR] [--interval N]
+    python -m susacer_jax.report --ablation RUN_DIR [RUN_DIR ...] [--out DIR] [--interval N]
 
 Each RUN_DIR is a run folder (``config.yaml``, ``evaluations.csv`` and, once finished, ``summary.json``) or
 any folder above run folders (a Hydra multirun folder, ``outputs/``): folders holding an ``evaluations.csv``
@@ -14,15 +15,19 @@ run to an N-step grid the way the paper's ``visualise.py`` does (last evaluation
 
 The paper's numbers (PyBullet, 3e6 steps) come from the shipped ``susacer_jax/reference/paper_results.csv``.
 
-Room for more modes: :func:`group_stats` is the one place that turns a group into numbers. An "ablation"
-mode (E0 × T_E heat map of a SusACER sweep) would group as here and lay the same ``GroupStats`` out on an
-(E0, T_E) grid.
+``--ablation`` turns a SusACER sweep over E0 × T_E (e.g. ``python -m susacer_jax.train -m +sweep=ablation``)
+into the paper's ablation table: the same groups and numbers (:func:`group_stats`), laid out on an (E0, T_E)
+grid per env beside the paper's ``ablation`` rows. Written: ``ablation.csv`` (one row per (env, E0, T_E)),
+``ablation.md`` (per env an E0 × T_E grid of final result and one of AULC, ours and the paper's) and one
+``ablation_<env>.png`` per env (heat map of the final result, cells annotated with mean ± std and the paper's).
+Runs of algorithms without a schedule (acer, sac, ppo) are left out of an ablation, with a warning.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import functools
 import io
 import json
@@ -487,6 +492,147 @@ def write_report(runs: Sequence[Run], out_dir, interval: int | None = None) -> d
     return written
 
 
+# --- ablation (E0 x T_E)
+
+ABLATION_COLUMNS = TABLE_COLUMNS
+
+
+def paper_ablation(key: GroupKey) -> PaperResult | None:
+    """The paper's ``ablation`` row for (env, E0, T_E) of a SusACER group, if there is one."""
+    env_id = PYBULLET_IDS.get(key.env, key.env)
+    for row in load_reference():
+        if (row["table"], row["algo"], row["env"]) == ("ablation", "susacer", env_id) and (
+            _number(row["E0"]) == key.e0 and _number(row["T_E"]) == key.te
+        ):
+            return PaperResult(*map(float, (row["result_mean"], row["result_std"], row["aulc_mean"], row["aulc_std"])))
+    return None
+
+
+def ablation_table(stats: Sequence[GroupStats]) -> list[dict]:
+    """One row per (env, backend, algo, E0, T_E) with :data:`ABLATION_COLUMNS`; paper numbers: ``ablation`` rows."""
+    rows = []
+    for s in stats:
+        paper = paper_ablation(s.key) if s.key.algo == "susacer" else None
+        notes = [n for n in s.notes if not n.startswith("no paper run with")]
+        if paper is None and s.key.env in PYBULLET_IDS and s.key.algo == "susacer":
+            notes.append(f"not in the paper's ablation grid (E0={s.key.e0}, T_E={s.key.te})")
+        row = _table_row(dataclasses.replace(s, paper=paper, notes=tuple(notes)))
+        rows.append(row)
+    return rows
+
+
+def _grid_axes(rows: Sequence[dict]) -> tuple[list, list]:
+    e0s = sorted({r["e0"] for r in rows}, key=float)
+    tes = sorted({r["te"] for r in rows}, key=float)
+    return e0s, tes
+
+
+def _panels(rows: Sequence[dict]) -> dict[tuple[str, str, str], list[dict]]:
+    """Rows by (env, backend, algo): one E0 × T_E grid each."""
+    panels: dict[tuple[str, str, str], list[dict]] = {}
+    for r in rows:
+        panels.setdefault((r["env"], r["backend"], r["algo"]), []).append(r)
+    return panels
+
+
+def _ablation_markdown(rows: list[dict], interval: int | None) -> str:
+    grid = f"each run subsampled to every {interval} steps" if interval else "each run's own evaluations"
+    lines = [
+        "# Ablation: E0 × T_E",
+        "",
+        "Final result = last evaluation return; AULC = average evaluation return over training (trapezoid).",
+        "Mean ± std over seeds (population std, ddof = 0, as the paper's code); runs per cell in the CSV.",
+        "In brackets: the paper's ablation (PyBullet, 3e6 env steps, evaluation every 3e4 steps).",
+        f"Grid: {grid}; a cell's runs are compared on the steps they all reached.",
+    ]
+    for (env, backend, algo), panel in _panels(rows).items():
+        e0s, tes = _grid_axes(panel)
+        cells = {(r["e0"], r["te"]): r for r in panel}
+        steps = sorted({r["steps"] for r in panel})
+        for title, metric in (("final result", "final"), ("AULC", "aulc")):
+            lines += ["", f"## {env} ({backend}, {algo}): {title} at {'/'.join(map(str, steps))} steps", ""]
+            lines.append("| E0 \\ T_E | " + " | ".join(str(te) for te in tes) + " |")
+            lines.append("|---|" + "|".join("---" for _ in tes) + "|")
+            for e0 in e0s:
+                out = []
+                for te in tes:
+                    r = cells.get((e0, te))
+                    if r is None:
+                        out.append("")
+                        continue
+                    ours = _pm(r[f"{metric}_mean"], r[f"{metric}_std"])
+                    paper = _pm(r[f"paper_{metric}_mean"], r[f"paper_{metric}_std"])
+                    out.append(ours + (f" ({paper})" if paper else ""))
+                lines.append(f"| {e0} | " + " | ".join(out) + " |")
+        notes = [f"E0={r['e0']}, T_E={r['te']}: {r['note']}" for r in panel if r["note"]]
+        if notes:
+            lines += ["", "Notes:", *(f"- {n}" for n in notes)]
+    return "\n".join(lines) + "\n"
+
+
+def plot_ablation(env: str, rows: Sequence[dict], path: Path) -> Path:
+    """Heat map(s) of the final result over E0 (rows) × T_E (columns), one panel per (backend, algo) of ``env``;
+    each cell annotated with mean ± std over seeds and the paper's mean."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    panels = _panels(rows)
+    fig = Figure(figsize=(6.5 * len(panels), 5), dpi=100)
+    FigureCanvasAgg(fig)
+    for number, ((_, backend, algo), panel) in enumerate(panels.items()):
+        ax = fig.add_subplot(1, len(panels), number + 1)
+        e0s, tes = _grid_axes(panel)
+        cells = {(r["e0"], r["te"]): r for r in panel}
+        values = np.full((len(e0s), len(tes)), np.nan)
+        for (e0, te), r in cells.items():
+            values[e0s.index(e0), tes.index(te)] = r["final_mean"]
+        image = ax.imshow(np.ma.masked_invalid(values), cmap="viridis", aspect="auto", origin="upper")
+        fig.colorbar(image, ax=ax, label="final result (mean over seeds)")
+        finite = values[np.isfinite(values)]
+        middle = (finite.min() + finite.max()) / 2 if finite.size else 0.0
+        for (e0, te), r in cells.items():
+            i, j = e0s.index(e0), tes.index(te)
+            text = f"{_pm(r['final_mean'], r['final_std'])}\nn={r['runs']}"
+            if r["paper_final_mean"] is not None:
+                text += f"\npaper {_pm(r['paper_final_mean'], r['paper_final_std'])}"
+            color = "black" if values[i, j] > middle else "white"
+            ax.text(j, i, text, ha="center", va="center", fontsize=8, color=color)
+        ax.set_xticks(range(len(tes)), [f"{te:g}" for te in tes])
+        ax.set_yticks(range(len(e0s)), [f"{e0:g}" for e0 in e0s])
+        ax.set_xlabel("T_E (environment steps)")
+        ax.set_ylabel("E_0")
+        ax.set_title(f"{env} ({backend}, {algo}): final result at {max(r['steps'] for r in panel)} steps")
+    fig.tight_layout()
+    png = io.BytesIO()
+    fig.savefig(png, format="png")
+    return write_atomic(path, png.getvalue())
+
+
+def write_ablation(runs: Sequence[Run], out_dir, interval: int | None = None, warn=None) -> dict[str, Path]:
+    """Write ablation.csv, ablation.md and ablation_<env>.png into ``out_dir``; returns {file name: path}."""
+    kept = [r for r in runs if r.e0 is not None and r.te is not None]
+    left_out = sorted({r.algo for r in runs} - {r.algo for r in kept})
+    if left_out and warn is not None:
+        warn(f"ablation: leaving out runs of {', '.join(left_out)} (no E0/T_E schedule)")
+    if not kept:
+        raise ReportError("no SusACER runs (with algo.e0 and algo.te) to lay out on an E0 × T_E grid")
+    for run in kept:
+        if not isinstance(run.e0, int | float) or not isinstance(run.te, int | float):
+            raise ReportError(f"{run.path}: algo.e0 / algo.te are not numbers ({run.e0!r}, {run.te!r})")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    stats = [group_stats(key, group, interval) for key, group in group_runs(kept).items()]
+    rows = ablation_table(stats)
+    written = {
+        "ablation.csv": write_atomic(out / "ablation.csv", csv_text(ABLATION_COLUMNS, rows)),
+        "ablation.md": write_atomic(out / "ablation.md", _ablation_markdown(rows, interval)),
+    }
+    for env in dict.fromkeys(r["env"] for r in rows):
+        name = "ablation_" + re.sub(r"[^A-Za-z0-9_.-]", "_", env) + ".png"
+        written[name] = plot_ablation(env, [r for r in rows if r["env"] == env], out / name)
+    return written
+
+
 # --- command line
 
 
@@ -503,6 +649,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=None,
         help="subsample each run to this evaluation grid first (the paper: 30000)",
     )
+    parser.add_argument(
+        "--ablation",
+        action="store_true",
+        help="lay SusACER runs out on an E0 x T_E grid per env beside the paper's ablation (ablation.{csv,md,png})",
+    )
     args = parser.parse_args(argv)
     try:
         if args.interval is not None and args.interval <= 0:
@@ -515,11 +666,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f"report: warning: skipping {error}", file=sys.stderr)
         if not runs:
             raise ReportError(f"no run folders with evaluations found under: {' '.join(args.paths)}")
-        written = write_report(runs, args.out, args.interval)
+        if args.ablation:
+            warn = functools.partial(print, "report: warning:", file=sys.stderr)
+            written = write_ablation(runs, args.out, args.interval, warn=warn)
+        else:
+            written = write_report(runs, args.out, args.interval)
     except ReportError as error:
         print(f"report: error: {error}", file=sys.stderr)
         return 2
-    print(written["results.md"].read_text(), end="")
+    print(written["ablation.md" if args.ablation else "results.md"].read_text(), end="")
     print(f"{len(runs)} runs; wrote " + ", ".join(str(p) for p in written.values()))
     return 0
 

@@ -1,0 +1,498 @@
+"""Sweeps: a grid of runs as one compiled program.
+
+    python -m susacer_jax.train -m env=hopper algo.e0=2,4,8 algo.te=3e4,1e5,3e5 seed=0,1,2 hydra/launcher=vectorized
+
+The numbers a sweep varies (:data:`SWEPT_KEYS`: the seed and the fields of ``Hyper``) are arrays in the train
+state, so ``jax.vmap`` over a leading sweep axis of ``TrainState`` runs many points as one program. Points whose
+other settings (shapes, env, budget, ...: everything else in the config) are equal form one *program*; points
+that differ there run as separate programs, one after another, and the log says which keys split them.
+
+A program's points run in *pieces* of at most ``max_parallel`` points (``sweep.max_parallel``: every point holds its
+own replay buffer, so this bounds memory; None = all at once, or as many as keep one piece's train states within
+half of the device memory, host memory on CPU). Every piece of a program has the same size, so the program compiles
+once: a short last piece is padded with copies of its last point, whose results are dropped. The sweep axis is
+sharded over the JAX devices (a 1-D ``Mesh`` named ``sweep``; ``jit`` follows the sharding of the batched state),
+with pieces padded to a multiple of the device count.
+
+Every point writes a run folder of the same format as a single run (:class:`susacer_jax.train.RunFolder`), and the
+sweep writes ``sweep_summary.json`` and ``sweep_summary.csv`` (one row per point) into the sweep's folder.
+A point that diverges (NaN) stops writing its folder (no summary.json, as a single run) and is marked in the sweep
+summary; the other points of its piece go on.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import time
+from collections import Counter
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+from omegaconf import DictConfig, OmegaConf
+
+import envs
+from susacer_jax.algos.acer import TrainState, make_acer
+from susacer_jax.config import ConfigError, RunPlan, plan_run
+from susacer_jax.evaluation import make_evaluator
+from susacer_jax.files import csv_text, write_atomic
+from susacer_jax.replay import ReplayState, replay_bytes
+from susacer_jax.train import RunFolder, TrainingDiverged, _check_finite, _format_duration, resolved_config, train
+
+# Config keys that may differ inside one compiled program (the seed and the fields of acer.Hyper).
+SWEPT_KEYS = (
+    "seed",
+    "algo.e0",
+    "algo.te",
+    "algo.actor_lr",
+    "algo.critic_lr",
+    "algo.b",
+    "algo.sigma0",
+    "algo.gamma",
+    "algo.bound_penalty",
+)
+# Config nodes that configure the sweep itself, not a run: ignored when grouping points into programs.
+SWEEP_NODES = ("sweep", "hydra")
+
+SUMMARY_NAME = "sweep_summary"
+SUMMARY_COLUMNS = (
+    "point",
+    "program",
+    "overrides",
+    *SWEPT_KEYS,
+    "status",
+    "final_return",
+    "aulc",
+    "env_steps",
+    "updates",
+    "wall_s",
+    "run_dir",
+    "error",
+)
+
+# How many times each batched function was traced in this process (tests: nothing compiles before the checks).
+TRACE_COUNTS: Counter = Counter()
+
+
+@dataclasses.dataclass(frozen=True)
+class Program:
+    """Sweep points that share one compiled program: ``points`` index the sweep's configs."""
+
+    index: int
+    points: tuple[int, ...]
+    plan: RunPlan  # the first point's plan (static parts are equal across the program)
+    env: tuple[str, str | None, int, int]  # (name, backend, num_envs, episode_length)
+    eval_episodes: int
+
+
+def _flatten(node: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(node, dict):
+        flat: dict[str, Any] = {}
+        for key, value in node.items():
+            flat.update(_flatten(value, f"{prefix}{key}."))
+        return flat
+    return {prefix[:-1]: node}
+
+
+def flat_config(cfg: DictConfig) -> dict[str, Any]:
+    """The config resolved and flattened to ``{"algo.e0": 4.0, ...}``, without the sweep's own nodes."""
+    container = OmegaConf.to_container(cfg, resolve=True)
+    for node in SWEEP_NODES:
+        container.pop(node, None)
+    return _flatten(container)
+
+
+def static_key(flat: dict[str, Any]) -> str:
+    """What fixes a point's compiled program: every config value except :data:`SWEPT_KEYS`."""
+    return json.dumps({k: v for k, v in flat.items() if k not in SWEPT_KEYS}, sort_keys=True, default=str)
+
+
+def _format_value(value: Any) -> str:
+    return json.dumps(value) if isinstance(value, list | dict) else str(value)
+
+
+def derived_overrides(flats: Sequence[dict[str, Any]]) -> list[list[str]]:
+    """Per point, ``key=value`` for every key whose value is not the same at all points."""
+    keys = sorted({k for flat in flats for k in flat})
+    varying = [k for k in keys if len({_format_value(flat.get(k)) for flat in flats}) > 1]
+    return [[f"{k}={_format_value(flat.get(k))}" for k in varying] for flat in flats]
+
+
+def check_max_parallel(max_parallel: Any) -> int | None:
+    if max_parallel is None:
+        return None
+    if isinstance(max_parallel, bool) or not isinstance(max_parallel, int) or max_parallel < 1:
+        raise ConfigError(f"sweep.max_parallel={max_parallel!r} must be an integer >= 1 or null")
+    return max_parallel
+
+
+def plan_sweep(cfgs: Sequence[DictConfig], overrides: Sequence[Sequence[str]] | None = None) -> list[Program]:
+    """Check every point's config (plan_run, and the env's name/backend) and group the points into programs.
+
+    Raises ConfigError (one line: the field first, then which point) before anything is compiled.
+    """
+    if not cfgs:
+        raise ConfigError("a sweep needs at least one config")
+
+    def where(index: int) -> str:
+        return f"sweep point {index}" + (f" ({' '.join(overrides[index])})" if overrides else "")
+
+    plans = []
+    for index, cfg in enumerate(cfgs):
+        try:
+            plans.append(plan_run(cfg))
+        except ConfigError as error:
+            raise ConfigError(f"{error} [{where(index)}]") from None
+    for index, cfg in enumerate(cfgs):
+        try:  # env.name / env.backend / sizes; builds (does not compile) the env, cached for the run
+            envs.make(cfg.env.name, cfg.env.backend, cfg.num_envs, cfg.env.episode_length)
+        except ValueError as error:  # one line naming env.<field>
+            raise ConfigError(f"{error} [{where(index)}]") from None
+    flats = [flat_config(cfg) for cfg in cfgs]
+    by_key: dict[str, list[int]] = {}
+    for index, flat in enumerate(flats):
+        by_key.setdefault(static_key(flat), []).append(index)
+    programs = []
+    for number, points in enumerate(by_key.values()):
+        first = cfgs[points[0]]
+        programs.append(
+            Program(
+                index=number,
+                points=tuple(points),
+                plan=plans[points[0]],
+                env=(first.env.name, first.env.backend, first.num_envs, first.env.episode_length),
+                eval_episodes=first.eval.episodes,
+            )
+        )
+    return programs
+
+
+def static_differences(cfgs: Sequence[DictConfig], programs: Sequence[Program]) -> list[str]:
+    """The non-swept config keys whose values differ between programs (why they are separate)."""
+    flats = [flat_config(cfgs[p.points[0]]) for p in programs]
+    keys = sorted({k for flat in flats for k in flat if k not in SWEPT_KEYS})
+    return [k for k in keys if len({_format_value(flat.get(k)) for flat in flats}) > 1]
+
+
+def piece_layout(num_points: int, max_parallel: int | None, num_devices: int) -> tuple[int, int, int]:
+    """(pieces, points per piece, devices used): equal pieces of at most max_parallel real points each, the piece
+    size rounded up to a multiple of the devices used (short pieces are padded)."""
+    limit = num_points if max_parallel is None else min(max_parallel, num_points)
+    pieces = math.ceil(num_points / limit)
+    size = math.ceil(num_points / pieces)
+    devices = min(num_devices, size)
+    return pieces, math.ceil(size / devices) * devices, devices
+
+
+def _state_layout(batched: Any, shared: Any) -> TrainState:
+    """A TrainState-shaped prefix tree: ``shared`` for the counters that are equal at every point of a program
+    (environment steps, updates, the replay buffer's cursor and size), ``batched`` elsewhere."""
+    replay_layout = ReplayState(data=batched, cursor=shared, size=shared)
+    return TrainState(*[batched] * len(TrainState._fields))._replace(
+        env_steps=shared, updates=shared, replay=replay_layout)
+
+
+def _unbatch_counters(state: TrainState) -> TrainState:
+    """The batched state with the shared counters (see :func:`_state_layout`) taken from the first point."""
+    return state._replace(
+        env_steps=state.env_steps[0],
+        updates=state.updates[0],
+        replay=state.replay._replace(cursor=state.replay.cursor[0], size=state.replay.size[0]),
+    )
+
+
+MEMORY_FRACTION = 0.5  # of the devices' memory that one piece's train states may take when max_parallel is None
+
+
+def memory_budget(devices: Sequence[jax.Device]) -> int | None:
+    """Bytes one piece's train states may take: MEMORY_FRACTION of the accelerators' memory, or of the host's
+    available memory for CPU devices (they share it); None if unknown."""
+    if devices[0].platform == "cpu":
+        try:
+            return int(MEMORY_FRACTION * os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+        except (AttributeError, OSError, ValueError):
+            return None
+    limits = [(device.memory_stats() or {}).get("bytes_limit") for device in devices]
+    return int(MEMORY_FRACTION * sum(limits)) if all(limits) else None
+
+
+def _devices_of(tree) -> int:
+    """How many devices the arrays of ``tree`` live on (the sharded state: the mesh size)."""
+    return len({device for leaf in jax.tree.leaves(tree) for device in leaf.devices()})
+
+
+def _stack(trees):
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *trees)
+
+
+def run_sweep(
+    cfgs: Sequence[DictConfig],
+    run_dirs: Sequence[str | os.PathLike],
+    max_parallel: int | None = None,
+    log: Callable[[str], Any] = print,
+    overrides: Sequence[Sequence[str]] | None = None,
+    summary_dir: str | os.PathLike | None = None,
+) -> list[dict[str, Any]]:
+    """Run every config (one sweep point each) into its run folder; returns one summary dict per point.
+
+    ``overrides``: per point, what distinguishes it (Hydra's job overrides; default: the config keys that vary).
+    ``summary_dir``: where sweep_summary.{json,csv} go (default: the run folders' common parent).
+    A point's summary has ``status`` "completed" or "diverged" (then ``error`` says where and why).
+    """
+    if len(cfgs) != len(run_dirs):
+        raise ValueError(f"run_sweep: {len(cfgs)} configs but {len(run_dirs)} run folders")
+    if overrides is not None and len(overrides) != len(cfgs):
+        raise ValueError(f"run_sweep: {len(cfgs)} configs but {len(overrides)} override lists")
+    max_parallel = check_max_parallel(max_parallel)
+    programs = plan_sweep(cfgs, overrides)  # every check, before anything compiles
+    start = time.perf_counter()
+    flats = [flat_config(cfg) for cfg in cfgs]
+    overrides = [list(o) for o in overrides] if overrides is not None else derived_overrides(flats)
+    run_dirs = [Path(d) for d in run_dirs]
+    summary_dir = Path(summary_dir) if summary_dir is not None else Path(os.path.commonpath(
+        [d.resolve().parent for d in run_dirs]))
+    rows: list[dict[str, Any] | None] = [None] * len(cfgs)
+    summaries: list[dict[str, Any] | None] = [None] * len(cfgs)
+
+    if len(programs) > 1:
+        log(f"sweep | {len(cfgs)} points as {len(programs)} separate programs, one after another: they differ in "
+            f"{', '.join(static_differences(cfgs, programs))} (not vectorisable; only {', '.join(SWEPT_KEYS)} are)")
+    else:
+        log(f"sweep | {len(cfgs)} points as one vectorised program")
+
+    def record(point: int, program: Program, summary: dict[str, Any]) -> None:
+        summaries[point] = summary
+        rows[point] = {
+            "point": point,
+            "program": program.index,
+            "overrides": " ".join(overrides[point]),
+            **{k: flats[point].get(k) for k in SWEPT_KEYS},
+            "status": summary.get("status", "completed"),
+            "final_return": summary.get("final_return"),
+            "aulc": summary.get("aulc"),
+            "env_steps": summary.get("env_steps"),
+            "updates": summary.get("updates"),
+            "wall_s": summary.get("wall_s"),
+            "run_dir": str(run_dirs[point]),
+            "error": summary.get("error"),
+        }
+        _write_summary(summary_dir, [r for r in rows if r is not None], time.perf_counter() - start)
+
+    for program in programs:
+        backend = envs.make(*program.env).backend  # built (cached) by plan_sweep
+        if backend not in envs.BRAX_BACKENDS:
+            log(f"sweep program {program.index}: backend {backend} steps on the host and cannot be "
+                f"vectorised; its {len(program.points)} points run one at a time")
+            for point in program.points:
+                summary = train(cfgs[point], run_dirs[point], log=log)
+                record(point, program, {"status": "completed", **summary})
+            continue
+        _run_program(program, cfgs, run_dirs, overrides, max_parallel, log, record)
+
+    total = time.perf_counter() - start
+    done = [s for s in summaries if s is not None and s.get("status") == "completed"]
+    log(f"sweep done | {len(done)}/{len(cfgs)} points completed in {len(programs)} program(s) | wall "
+        f"{_format_duration(total)} | summary {summary_dir / (SUMMARY_NAME + '.csv')}")
+    return summaries  # type: ignore[return-value]
+
+
+def _write_summary(folder: Path, rows: list[dict], wall_s: float) -> None:
+    """Write sweep_summary.{csv,json}; rows of other run folders already there (an earlier batch of the same Hydra
+    multirun) are kept, before this sweep's rows."""
+    folder.mkdir(parents=True, exist_ok=True)
+    rows = sorted(rows, key=lambda r: r["point"])
+    ours = {r["run_dir"] for r in rows}
+    try:
+        earlier = json.loads((folder / f"{SUMMARY_NAME}.json").read_text())["points"]
+    except (OSError, ValueError, KeyError, TypeError):
+        earlier = []
+    rows = [r for r in earlier if isinstance(r, dict) and r.get("run_dir") not in ours] + rows
+    write_atomic(folder / f"{SUMMARY_NAME}.csv", csv_text(SUMMARY_COLUMNS, rows))
+    write_atomic(folder / f"{SUMMARY_NAME}.json", json.dumps({"wall_s": wall_s, "points": rows}, indent=2) + "\n")
+
+
+class _ProgramRunner:
+    """One program: the env, the agent and the three batched functions (init, chunk, evaluation), sharded over a
+    1-D device mesh; the chunk and the evaluator are compiled once and serve every piece."""
+
+    def __init__(self, program: Program, max_parallel: int | None):
+        self.program = program
+        self.plan = plan = program.plan
+        name, backend, num_envs, episode_length = program.env
+        self.train_env = envs.make(name, backend, num_envs, episode_length)
+        eval_env = envs.make(name, backend, program.eval_episodes, episode_length)
+        agent = make_acer(self.train_env, plan.algo)
+        evaluate_one = make_evaluator(eval_env, agent.mean_action)
+
+        all_devices = jax.devices()
+        state_shape = jax.eval_shape(agent.init, jax.random.PRNGKey(0), plan.hyper)  # traces, compiles nothing
+        self.bytes_per_point = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(state_shape))
+        self.capped = None
+        if max_parallel is None:  # all points at once, unless their train states would not fit in memory
+            budget = memory_budget(all_devices)
+            if budget is not None and self.bytes_per_point * len(program.points) > budget:
+                max_parallel = self.capped = max(1, budget // self.bytes_per_point)
+        self.num_pieces, self.piece_size, self.num_devices = piece_layout(
+            len(program.points), max_parallel, len(all_devices))
+        self.platform = all_devices[0].platform
+        mesh = Mesh(np.array(all_devices[: self.num_devices]), ("sweep",))
+        self.sharded = NamedSharding(mesh, PartitionSpec("sweep"))  # leading sweep axis split over the devices
+        # The counters that are the same at every point of a program stay unbatched under vmap: with them, the
+        # "learning has started" test stays a real lax.cond (a batched predicate turns it into a select that runs
+        # the updates at every cycle, also before learning starts) and the replay write at the shared cursor stays
+        # an in-place dynamic-update-slice (a batched cursor turns it into a scatter).
+        axes = _state_layout(0, None)
+        state_sharding = _state_layout(self.sharded, NamedSharding(mesh, PartitionSpec()))
+
+        def init(keys, hyper):
+            TRACE_COUNTS["init"] += 1
+            return _unbatch_counters(jax.vmap(agent.init)(keys, hyper))
+
+        def train_chunk(state):
+            TRACE_COUNTS["train_chunk"] += 1
+            chunk = jax.vmap(lambda s: agent.train_chunk(s, plan.cycles_per_chunk), in_axes=(axes,), out_axes=(axes, 0))
+            return chunk(state)
+
+        def evaluate(params, keys):
+            TRACE_COUNTS["evaluate"] += 1
+            return jax.vmap(evaluate_one)(params, keys)
+
+        self.init = jax.jit(init, in_shardings=(self.sharded, self.sharded), out_shardings=state_sharding)
+        self.chunk_jit = jax.jit(
+            train_chunk, in_shardings=(state_sharding,), out_shardings=(state_sharding, self.sharded), donate_argnums=0
+        )
+        self.eval_jit = jax.jit(evaluate, in_shardings=(self.sharded, self.sharded), out_shardings=self.sharded)
+        self.compiled_chunk = self.compiled_eval = None
+
+    def compile(self, state, eval_keys) -> float:
+        """Compile the chunk and the evaluator for this piece size (first piece only); returns seconds spent."""
+        if self.compiled_chunk is not None:
+            return 0.0
+        start = time.perf_counter()
+        self.compiled_chunk = self.chunk_jit.lower(state).compile()
+        self.compiled_eval = self.eval_jit.lower(state.actor_params, eval_keys).compile()
+        return time.perf_counter() - start
+
+    def evaluate(self, state, eval_keys, index: int):
+        keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(eval_keys, index)
+        return jax.device_get(self.compiled_eval(state.actor_params, keys))
+
+
+def _run_program(program, cfgs, run_dirs, overrides, max_parallel, log, record) -> None:
+    """One program: its points in equal pieces, each piece one vmapped, device-sharded run."""
+    program_start = time.perf_counter()
+    runner = _ProgramRunner(program, max_parallel)
+    points = list(program.points)
+    per_piece = math.ceil(len(points) / runner.num_pieces)
+    for piece in range(runner.num_pieces):
+        real = points[piece * per_piece : (piece + 1) * per_piece]
+        _run_piece(runner, piece, real, cfgs, run_dirs, overrides, log, record)
+    log(f"sweep program {program.index} done | {len(points)} points | wall "
+        f"{_format_duration(time.perf_counter() - program_start)}")
+
+
+def _run_piece(runner: _ProgramRunner, piece: int, real: list[int], cfgs, run_dirs, overrides, log, record) -> None:
+    start = time.perf_counter()
+    program, plan, sharded = runner.program, runner.plan, runner.sharded
+    members = real + [real[-1]] * (runner.piece_size - len(real))  # padding: copies whose results are dropped
+    keys = [jax.random.split(jax.random.PRNGKey(cfgs[p].seed)) for p in members]  # (init_key, eval_key) as train()
+    init_keys = jax.device_put(jnp.stack([k[0] for k in keys]), sharded)
+    eval_keys = jax.device_put(jnp.stack([k[1] for k in keys]), sharded)
+    hyper = jax.device_put(_stack([plan_run(cfgs[p]).hyper for p in members]), sharded)
+    state = runner.init(init_keys, hyper)
+    compile_s = runner.compile(state, eval_keys)
+    backend = runner.train_env.backend
+    folders = {i: RunFolder(run_dirs[p], resolved_config(cfgs[p], backend)) for i, p in enumerate(real)}
+    live = set(folders)
+    errors: dict[int, str] = {}
+    if piece == 0:
+        points = program.points
+        if runner.capped is not None:
+            log(f"sweep program {program.index}: at most {runner.capped} points per piece, so that a piece's train "
+                f"states ({runner.bytes_per_point / 2**20:.0f} MiB per point) take at most {MEMORY_FRACTION:.0%} of "
+                f"the memory (set sweep.max_parallel to choose)")
+        padding = runner.piece_size * runner.num_pieces - len(points)
+        log(
+            f"sweep program {program.index}: {len(points)} points"
+            f"{' (' + ', '.join(_varying(overrides, points)) + ')' if len(points) > 1 else ''} | env "
+            f"{runner.train_env.name} ({backend}) | num_envs {runner.train_env.num_envs} | {plan.env_steps} env "
+            f"steps each | {runner.num_pieces} piece(s) of {runner.piece_size} points"
+            f"{f' ({padding} padding)' if padding else ''} | sweep axis sharded over {_devices_of(state)} "
+            f"{runner.platform} device(s) | "
+            f"buffer {replay_bytes(state.replay) / 2**20:.1f} MiB per piece | compile {compile_s:.1f} s"
+        )
+
+    train_s = eval_s = 0.0
+
+    def evaluation(index: int, step: int) -> list[dict]:
+        nonlocal eval_s
+        eval_start = time.perf_counter()
+        result = runner.evaluate(state, eval_keys, index)
+        eval_s += time.perf_counter() - eval_start
+        return [folders[i].add_evaluation(step, result.returns[i], result.lengths[i]) for i in sorted(live)]
+
+    evaluation(0, 0)
+    for chunk in range(1, plan.num_chunks + 1):
+        chunk_start = time.perf_counter()
+        state, metrics = runner.compiled_chunk(state)
+        metrics = jax.device_get(metrics)
+        train_s += time.perf_counter() - chunk_start
+        step = chunk * plan.steps_per_chunk
+        for i in sorted(live):
+            point_metrics = {k: float(v[i]) for k, v in metrics.items()}
+            try:
+                _check_finite(point_metrics, step)
+            except TrainingDiverged as error:
+                live.discard(i)
+                errors[i] = str(error)
+                log(f"sweep point {real[i]} ({' '.join(overrides[real[i]])}): {error}; the others go on")
+                continue
+            folders[i].add_metrics(step, point_metrics, wall_s=time.perf_counter() - start, train_s=train_s)
+        if not live:
+            break
+        last = evaluation(chunk, step)
+        if cfgs[real[0]].logger.progress:
+            returns = [e["return_mean"] for e in last]
+            eta = (plan.env_steps - step) * (time.perf_counter() - start - compile_s) / step
+            log(
+                f"sweep program {program.index} piece {piece + 1}/{runner.num_pieces} | step {step:>9d}/"
+                f"{plan.env_steps} | {len(real) * step / train_s:8.0f} steps/s over {len(real)} points | ETA "
+                f"{_format_duration(eta)} | eval mean {np.mean(returns):9.2f} (min {np.min(returns):.2f}, max "
+                f"{np.max(returns):.2f})"
+            )
+
+    updates = int(jax.device_get(state.updates))
+    wall_s = time.perf_counter() - start
+    for i, point in enumerate(real):
+        if i in errors:
+            record(point, program, {"status": "diverged", "error": errors[i], "wall_s": wall_s})
+            continue
+        summary = folders[i].finish(
+            env_steps=plan.env_steps,
+            updates=updates,
+            wall_s=wall_s,
+            compile_s=compile_s,
+            train_s=train_s,
+            eval_s=eval_s,
+            env_steps_per_s=plan.env_steps / train_s,
+            sweep_points=len(real),
+            sweep_devices=runner.num_devices,
+        )
+        record(point, program, {"status": "completed", **summary})
+
+
+def _varying(overrides: Sequence[Sequence[str]], points: Sequence[int]) -> list[str]:
+    """The override keys whose values differ among ``points``."""
+    values: dict[str, set[str]] = {}
+    for point in points:
+        for item in overrides[point]:
+            key, _, value = item.partition("=")
+            values.setdefault(key, set()).add(value)
+    return [f"{k} x{len(v)}" for k, v in values.items() if len(v) > 1]
