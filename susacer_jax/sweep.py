@@ -44,7 +44,7 @@ from susacer_jax.config import ConfigError, RunPlan, plan_run
 from susacer_jax.evaluation import make_evaluator
 from susacer_jax.files import csv_text, write_atomic
 from susacer_jax.replay import ReplayState, replay_bytes
-from susacer_jax.train import RunFolder, TrainingDiverged, _check_finite, _format_duration, resolved_config, train
+from susacer_jax.train import RunFolder, TrainingDiverged, check_finite, format_duration, resolved_config, train
 
 # Config keys that may differ inside one compiled program (the seed and the fields of acer.Hyper).
 SWEPT_KEYS = (
@@ -299,7 +299,7 @@ def run_sweep(
     total = time.perf_counter() - start
     done = [s for s in summaries if s is not None and s.get("status") == "completed"]
     log(f"sweep done | {len(done)}/{len(cfgs)} points completed in {len(programs)} program(s) | wall "
-        f"{_format_duration(total)} | summary {summary_dir / (SUMMARY_NAME + '.csv')}")
+        f"{format_duration(total)} | summary {summary_dir / (SUMMARY_NAME + '.csv')}")
     return summaries  # type: ignore[return-value]
 
 
@@ -395,7 +395,7 @@ def _run_program(program, cfgs, run_dirs, overrides, max_parallel, log, record) 
         real = points[piece * per_piece : (piece + 1) * per_piece]
         _run_piece(runner, piece, real, cfgs, run_dirs, overrides, log, record)
     log(f"sweep program {program.index} done | {len(points)} points | wall "
-        f"{_format_duration(time.perf_counter() - program_start)}")
+        f"{format_duration(time.perf_counter() - program_start)}")
 
 
 def _run_piece(runner: _ProgramRunner, piece: int, real: list[int], cfgs, run_dirs, overrides, log, record) -> None:
@@ -448,7 +448,7 @@ def _run_piece(runner: _ProgramRunner, piece: int, real: list[int], cfgs, run_di
         for i in sorted(live):
             point_metrics = {k: float(v[i]) for k, v in metrics.items()}
             try:
-                _check_finite(point_metrics, step)
+                check_finite(point_metrics, step)
             except TrainingDiverged as error:
                 live.discard(i)
                 errors[i] = str(error)
@@ -464,7 +464,7 @@ def _run_piece(runner: _ProgramRunner, piece: int, real: list[int], cfgs, run_di
             log(
                 f"sweep program {program.index} piece {piece + 1}/{runner.num_pieces} | step {step:>9d}/"
                 f"{plan.env_steps} | {len(real) * step / train_s:8.0f} steps/s over {len(real)} points | ETA "
-                f"{_format_duration(eta)} | eval mean {np.mean(returns):9.2f} (min {np.min(returns):.2f}, max "
+                f"{format_duration(eta)} | eval mean {np.mean(returns):9.2f} (min {np.min(returns):.2f}, max "
                 f"{np.max(returns):.2f})"
             )
 

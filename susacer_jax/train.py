@@ -41,7 +41,7 @@ class TrainingDiverged(RuntimeError):
     """A loss or a parameter became NaN or infinite; the message names the step and the quantity."""
 
 
-def _format_duration(seconds: float) -> str:
+def format_duration(seconds: float) -> str:
     seconds = int(round(seconds))
     return f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"
 
@@ -152,14 +152,14 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
         metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
         train_s += time.perf_counter() - chunk_start
         step = chunk * plan.steps_per_chunk
-        _check_finite(metrics, step)
+        check_finite(metrics, step)
         folder.add_metrics(step, metrics, wall_s=time.perf_counter() - start, train_s=train_s)
         last_eval = run_evaluation(chunk, step)
         if cfg.logger.progress:
             steps_per_s = step / train_s
             eta = (plan.env_steps - step) * (time.perf_counter() - start - compile_s) / step
             log(
-                f"step {step:>9d}/{plan.env_steps} | {steps_per_s:8.0f} steps/s | ETA {_format_duration(eta)} | "
+                f"step {step:>9d}/{plan.env_steps} | {steps_per_s:8.0f} steps/s | ETA {format_duration(eta)} | "
                 f"eval {last_eval['return_mean']:9.2f} ± {last_eval['return_std']:.2f} "
                 f"(len {last_eval['episode_length_mean']:.0f}) | E {metrics['expected_hold']:.2f} | "
                 f"updates {int(jax.device_get(state.updates))}"
@@ -175,11 +175,11 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
         env_steps_per_s=plan.env_steps / train_s,
     )
     log(f"done | final return {summary['final_return']:.2f} | AULC {summary['aulc']:.2f} | "
-        f"{summary['env_steps_per_s']:.0f} env steps/s | wall {_format_duration(summary['wall_s'])}")
+        f"{summary['env_steps_per_s']:.0f} env steps/s | wall {format_duration(summary['wall_s'])}")
     return summary
 
 
-def _check_finite(metrics: dict[str, float], step: int) -> None:
+def check_finite(metrics: dict[str, float], step: int) -> None:
     if not metrics.pop("params_finite"):
         raise TrainingDiverged(f"training diverged at step {step}: a network parameter is NaN or infinite")
     for name, value in metrics.items():
