@@ -9,11 +9,11 @@ Example:
 from __future__ import annotations
 
 import functools
-import numbers
 import os
 from pathlib import Path
 
 from envs.core import BACKENDS, BRAX_BACKENDS, ENV_NAMES, HOST_BACKENDS, EnvState, StepResult, VecEnv
+from envs.host_env import _check_positive_int  # one check for every backend (no JAX import)
 
 __all__ = [
     "BACKENDS",
@@ -57,11 +57,6 @@ DEFAULT_CACHE_DIR = Path("~/.cache/susacer_jax/jax")
 def _check_choice(field: str, value: object, allowed: tuple[str, ...]) -> None:
     if value not in allowed:
         raise ValueError(f"env.{field}={value!r} is not one of: {', '.join(allowed)}")
-
-
-def _check_positive_int(field: str, value: object) -> None:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
-        raise ValueError(f"env.{field}={value!r} must be an integer >= 1")
 
 
 def make(name: str, backend: str | None = None, num_envs: int = 1, episode_length: int = 1000) -> VecEnv:
