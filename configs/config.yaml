@@ -1,11 +1,14 @@
 # susacer_jax training config. Groups: env/ (which simulator model), algo/ (susacer, acer), logger/,
-# experiment/ (the paper's protocol, which overrides the rest). Top-level keys are the common knobs.
+# experiment/ (the paper's protocol, which overrides the rest; protocol/ holds its per-algorithm settings).
+# Top-level keys are the common knobs.
 defaults:
   - env: ant
   - algo: susacer
   - logger: default
   - _self_
   - experiment: null
+  # An experiment's settings for the chosen algorithm (configs/protocol/<experiment>_<algo>.yaml), if it has them.
+  - optional protocol@algo: ${experiment}_${algo}
 
 num_envs: 64            # parallel training environments
 total_timesteps: 1000000  # environment steps, summed over environments (rounded up to whole evaluation intervals)

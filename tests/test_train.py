@@ -135,3 +135,21 @@ def test_cli_unknown_env_group_lists_the_options(tmp_path):
     result = _cli(tmp_path, "env=nosuchenv")
     assert result.returncode != 0
     assert "Could not find 'env/nosuchenv'" in result.stderr and "hopper" in result.stderr
+
+
+@pytest.mark.parametrize("env_name, e0, te", [("ant", 4, 3e4), ("halfcheetah", 4, 3e5), ("hopper", 2, 3e5),
+                                               ("walker2d", 2, 1e5)])
+def test_paper_experiment_sets_the_papers_settings_per_algorithm(env_name, e0, te):
+    # shared/reference/paper_hyperparameters.md: one env, one update per env step, lrs 3e-5 / 1e-4, n 4, b 3, 3e6 steps.
+    for algo in ("susacer", "acer"):
+        cfg = compose_config(f"experiment=paper_{env_name}", f"algo={algo}")
+        assert (cfg.env.name, cfg.env.backend, cfg.num_envs, cfg.total_timesteps) == (env_name, "pybullet", 1, 3e6)
+        assert (cfg.eval.interval, cfg.eval.episodes) == (30000, 5)
+        a = cfg.algo
+        assert (a.name, a.n, a.batch_size, a.buffer_size, a.learning_starts) == (algo, 4, 256, 1e6, 1e4)
+        assert (a.updates_per_step, a.actor_lr, a.critic_lr, a.sigma0, a.b) == (1.0, 3e-5, 1e-4, 0.4, 3.0)
+        assert (a.e0, a.te) == ((e0, te) if algo == "susacer" else (1, 0))
+    # A command-line override still wins over the protocol.
+    assert compose_config(f"experiment=paper_{env_name}", "algo.e0=8").algo.e0 == 8
+    # Without an experiment the embedded defaults stay.
+    assert compose_config(f"env={env_name}").algo.actor_lr == 1e-4

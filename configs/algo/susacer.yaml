@@ -1,9 +1,8 @@
 # SusACER (DESIGN §1). Defaults are tuned for fast vectorised Brax training on a CPU; the paper's settings are in
-# experiment/paper_*.yaml (updates_per_step 1, num_envs 1, lrs 3e-5 / 1e-4).
+# protocol/paper_*_susacer.yaml, applied by experiment=paper_* (updates_per_step 1, num_envs 1, lrs 3e-5 / 1e-4).
 name: susacer
-# The schedule: an experiment may set `schedule: {e0, te}` (the paper's best per env) without touching algo=acer.
-e0: ${oc.select:schedule.e0,4.0}     # initial expected hold length E_0 (>= 1; 1 is ACER)
-te: ${oc.select:schedule.te,30000}   # environment steps over which E_t falls linearly to 1
+e0: 4.0                 # initial expected hold length E_0 (>= 1; 1 is ACER)
+te: 30000               # environment steps over which E_t falls linearly to 1
 n: 4                    # trajectory length, also the hold limit L_max
 batch_size: 256
 buffer_size: 1000000    # environment steps stored, over all environments
