@@ -6,6 +6,7 @@ compile, so the file stays well under a minute on 2 cores.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -19,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 import psutil
 import pytest
+import yaml
 
 from envs import host_env
 from envs.host_env import HostEnvError
@@ -289,3 +291,31 @@ def test_mujoco_hopper_v5_smoke(make):
     state, r = jax.jit(venv.step)(state, jnp.ones((1, 3)))
     assert r.obs.shape == (1, 11) and r.obs.dtype == jnp.float32
     assert np.isfinite(np.asarray(r.reward)).all() and not bool(r.truncated[0])
+
+
+def test_cli_paper_hopper_then_report(tmp_path):
+    # The paper's protocol end to end on the real HopperBulletEnv-v0, cut to a tiny budget: train writes the run
+    # folder, report turns it into the table beside the paper's numbers and the learning-curve plot.
+    run_dir = tmp_path / "paper_hopper"
+    tiny = ["total_timesteps=600", "eval.interval=300", "eval.episodes=1", "env.episode_length=100",
+            "algo.learning_starts=200", "algo.batch_size=32", "algo.buffer_size=2000", "algo.hidden_sizes=[16,16]",
+            "logger.progress=false"]
+    result = subprocess.run(
+        [sys.executable, "-m", "susacer_jax.train", "experiment=paper_hopper", *tiny, f"hydra.run.dir={run_dir}"],
+        cwd=REPO, capture_output=True, text=True, timeout=600,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    config = yaml.safe_load((run_dir / "config.yaml").read_text())
+    assert (config["env"]["name"], config["env"]["backend"], config["num_envs"]) == ("hopper", "pybullet", 1)
+    assert (config["algo"]["e0"], config["algo"]["te"], config["algo"]["updates_per_step"]) == (2, 300000, 1.0)
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["env_steps"] == 600 and summary["updates"] == 600 - 200 + 1
+    out = tmp_path / "report"
+    report = subprocess.run([sys.executable, "-m", "susacer_jax.report", str(run_dir), "--out", str(out)],
+                            cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert report.returncode == 0, report.stderr[-3000:]
+    table = (out / "results.md").read_text()
+    # Beside the paper's SusACER final result on Hopper (paper_results.csv: 2551 ± 67 at 3e6 steps).
+    assert "| hopper | pybullet | susacer |" in table and "2551 ± 67" in table
+    assert "| 600 |" in table and "paper numbers are at 3000000 steps" in table  # cut short: reported where it got
+    assert (out / "curves_hopper.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
