@@ -15,8 +15,10 @@ import jax
 import jax.numpy as jnp
 
 # Start positions are drawn by rejection: a uniform draw over stored positions is kept if it is an agent step. With
-# hold limit L_max at least one step in L_max is an agent step, so each round keeps a draw with probability
-# >= 1 / L_max; the cap only guards against a buffer with no agent step at all (impossible once learning starts).
+# hold limit L_max at least one step in L_max is an agent step, so each draw is kept with probability >= 1 / L_max:
+# a first round of CANDIDATES_PER_SLOT * L_max draws per slot expects >= CANDIDATES_PER_SLOT keeps per slot. The cap
+# on further rounds only guards against a buffer with no agent step at all (impossible once learning starts).
+CANDIDATES_PER_SLOT = 2
 MAX_REJECTION_ROUNDS = 1000
 
 
@@ -94,17 +96,30 @@ def sample_starts(replay: ReplayState, key: jax.Array, batch_size: int, n: int) 
     A start at logical offset o (0 = oldest stored row) is valid when o <= size - n, so the window o .. o+n-1 never
     reaches past the newest row, i.e. never crosses the write cursor. Requires size >= n.
 
+    Rejection sampling, in one vectorised round first: draw ``CANDIDATES_PER_SLOT * n * batch_size`` uniform
+    positions and keep the first ``batch_size`` agent steps in draw order (the accepted draws of an i.i.d. sequence
+    are i.i.d. uniform over the agent steps, so this is exact). With hold limit L_max = n at least one step in n is an
+    agent step, so the round is short only with negligible probability; a short round is topped up slot by slot by
+    further rounds (a ``while_loop``), which keeps the result exact in every case.
+
     Returns: (row [batch], env [batch]) int32 indices into the buffer.
     """
     capacity, num_envs = replay.data.new.shape
     num_offsets = replay.size - n + 1
     oldest = (replay.cursor - replay.size) % capacity
 
-    def draw(draw_key):
+    def draw(draw_key, count):
         offset_key, env_key = jax.random.split(draw_key)
-        offset = jax.random.randint(offset_key, (batch_size,), 0, jnp.maximum(num_offsets, 1))
-        env = jax.random.randint(env_key, (batch_size,), 0, num_envs)
+        offset = jax.random.randint(offset_key, (count,), 0, jnp.maximum(num_offsets, 1))
+        env = jax.random.randint(env_key, (count,), 0, num_envs)
         return (oldest + offset) % capacity, env
+
+    key, first_key = jax.random.split(key)
+    candidate_row, candidate_env = draw(first_key, CANDIDATES_PER_SLOT * n * batch_size)
+    candidate_new = replay.data.new[candidate_row, candidate_env]
+    (first_accepted,) = jnp.nonzero(candidate_new, size=batch_size, fill_value=0)
+    row, env = candidate_row[first_accepted], candidate_env[first_accepted]
+    filled = jnp.arange(batch_size) < jnp.sum(candidate_new)
 
     def not_done(carry):
         _, _, _, accepted, rounds = carry
@@ -113,14 +128,12 @@ def sample_starts(replay: ReplayState, key: jax.Array, batch_size: int, n: int) 
     def redraw(carry):
         round_key, row, env, accepted, rounds = carry
         round_key, draw_key = jax.random.split(round_key)
-        new_row, new_env = draw(draw_key)
+        new_row, new_env = draw(draw_key, batch_size)
         row = jnp.where(accepted, row, new_row)
         env = jnp.where(accepted, env, new_env)
         return round_key, row, env, replay.data.new[row, env], rounds + 1
 
-    key, first_key = jax.random.split(key)
-    row, env = draw(first_key)
-    carry = (key, row, env, replay.data.new[row, env], jnp.zeros((), jnp.int32))
+    carry = (key, row, env, filled, jnp.zeros((), jnp.int32))
     _, row, env, _, _ = jax.lax.while_loop(not_done, redraw, carry)
     return row, env
 

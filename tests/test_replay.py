@@ -184,6 +184,17 @@ def test_sample_starts_with_exactly_n_rows_stored():
     np.testing.assert_array_equal(np.asarray(envs), 1)
 
 
+def test_sample_starts_rare_agent_steps_top_up_after_the_vectorised_round():
+    # 40 writes, 2 envs, n = 3: valid offsets 0..37 (76 cells), agent steps only at (g 5, env 0), (g 20, env 1) and
+    # (g 33, env 0): 3 of 76 cells. The first round draws 2 * n * 2000 = 12000 candidates and expects ~474 keeps,
+    # far short of 2000, so the rejection rounds must fill the rest, still uniformly over the three cells.
+    agent_steps = {(5, 0), (20, 1), (33, 0)}
+    state = _filled(64, 40, 2, new_of=lambda g: np.array([(g, e) in agent_steps for e in range(2)]))
+    assert 2 * 3 * 2000 * 3 / 76 < 2000 and replay.CANDIDATES_PER_SLOT == 2
+    rows, envs = _sample_starts(state, jax.random.PRNGKey(4), 2000, 3)
+    _check_uniform(np.asarray(rows), np.asarray(envs), sorted(agent_steps))
+
+
 def test_sampled_trajectories_are_contiguous_agent_starts_cut_at_episode_ends():
     # capacity 8, 13 writes as above, now with episode ends: env 0 terminates at g % 4 == 3, env 1 truncates at
     # g % 5 == 1, env 2 never ends. Windows of n = 3.
