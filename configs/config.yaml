@@ -1,10 +1,11 @@
 # susacer_jax training config. Groups: env/ (which simulator model), algo/ (susacer, acer), logger/,
-# experiment/ (the paper's protocol, which overrides the rest; protocol/ holds its per-algorithm settings).
+# checkpoint/, experiment/ (the paper's protocol, which overrides the rest; protocol/ holds its per-algorithm settings).
 # Top-level keys are the common knobs.
 defaults:
   - env: ant
   - algo: susacer
   - logger: default
+  - checkpoint: default
   - _self_
   - experiment: null
   # An experiment's settings for the chosen algorithm (configs/protocol/<experiment>_<algo>.yaml), if it has them.
@@ -13,6 +14,7 @@ defaults:
 num_envs: 64            # parallel training environments
 total_timesteps: 1000000  # environment steps, summed over environments (rounded up to whole evaluation intervals)
 seed: 0
+resume: null            # RUN_DIR: continue that run from its newest valid checkpoint (see README)
 
 eval:
   interval: 30000       # environment steps between evaluations (the paper: 3e4)
@@ -20,7 +22,7 @@ eval:
 
 hydra:
   run:
-    dir: runs/${env.name}-${algo.name}/${now:%Y-%m-%d_%H-%M-%S}
+    dir: ${susacer_run_dir:${resume},runs/${env.name}-${algo.name}/${now:%Y-%m-%d_%H-%M-%S}}
   sweep:
     dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}

@@ -10,6 +10,7 @@ import json
 import logging
 import math
 import os
+import shutil
 import sys
 import time
 from collections import Counter
@@ -23,11 +24,13 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 import envs
+from susacer_jax import checkpoint
 from susacer_jax import metrics as metrics_lib
 from susacer_jax.algos.acer import make_acer
-from susacer_jax.config import ConfigError, plan_run
+from susacer_jax.config import ConfigError, RunPlan, plan_run
 from susacer_jax.evaluation import make_evaluator
 from susacer_jax.files import csv_text, write_atomic
+from susacer_jax.logger import RunLogger, format_duration
 from susacer_jax.replay import replay_bytes
 
 # How many times each jitted function was traced in this process (tests assert one compilation per run).
@@ -41,11 +44,6 @@ class TrainingDiverged(RuntimeError):
     """A loss or a parameter became NaN or infinite; the message names the step and the quantity."""
 
 
-def format_duration(seconds: float) -> str:
-    seconds = int(round(seconds))
-    return f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"
-
-
 class RunFolder:
     """The files of one run: config.yaml, evaluations.csv, metrics.csv, summary.json, each written atomically."""
 
@@ -55,6 +53,13 @@ class RunFolder:
         self.evaluations: list[dict] = []
         self.metrics: list[dict] = []
         write_atomic(self.path / "config.yaml", OmegaConf.to_yaml(OmegaConf.create(resolved_config)))
+
+    def restore(self, evaluations: list[dict], metrics: list[dict]) -> None:
+        """Set the rows back to those of a checkpoint (a resumed run) and rewrite both CSV files."""
+        self.evaluations, self.metrics = list(evaluations), []
+        write_atomic(self.path / "evaluations.csv", csv_text(EVALUATION_COLUMNS, self.evaluations))
+        for row in metrics:
+            self._write_metrics(row)
 
     def add_evaluation(self, step: int, returns, lengths) -> dict:
         """Record one evaluation (returns, lengths: [episodes]) and rewrite evaluations.csv."""
@@ -78,6 +83,9 @@ class RunFolder:
         return_sum = metrics.pop("finished_return_sum")
         row = {"step": int(step), "train_return_mean": return_sum / episodes if episodes else math.nan,
                "train_episodes": int(episodes), **{k: round(v, 4) for k, v in timing.items()}, **metrics}
+        return self._write_metrics(row)
+
+    def _write_metrics(self, row: dict) -> dict:
         self.metrics.append(row)
         write_atomic(self.path / "metrics.csv", csv_text(list(self.metrics[0]), self.metrics))
         return row
@@ -100,18 +108,29 @@ def resolved_config(cfg: DictConfig, backend: str) -> dict:
     return resolved
 
 
+def build_agent(plan: RunPlan, env: envs.VecEnv):
+    """The agent of a run (its algorithm on ``env``); train, evaluate and render all build it here."""
+    return make_acer(env, plan.algo)
+
+
 def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, Any]:
-    """Run one training run described by ``cfg`` and write its run folder; returns the summary."""
+    """Run one training run described by ``cfg`` and write its run folder; returns the summary.
+
+    With ``cfg.resume`` set (see ``checkpoint.resume_config``), the run continues from the newest valid checkpoint
+    in ``run_dir`` (or starts from scratch when there is none) and writes the same evaluations as a run that was
+    never interrupted.
+    """
     start = time.perf_counter()
     plan = plan_run(cfg)  # every config check, before building anything
+    ckpt_settings = checkpoint.settings(cfg)
     env_cfg = cfg.env
     train_env = envs.make(env_cfg.name, env_cfg.backend, cfg.num_envs, env_cfg.episode_length)
     eval_env = envs.make(env_cfg.name, env_cfg.backend, cfg.eval.episodes, env_cfg.episode_length)
-    agent = make_acer(train_env, plan.algo)
+    agent = build_agent(plan, train_env)
+    restored = checkpoint.latest_valid(run_dir, log) if cfg.get("resume") else None
     folder = RunFolder(run_dir, resolved_config(cfg, train_env.backend))
 
-    key = jax.random.PRNGKey(cfg.seed)
-    init_key, eval_key = jax.random.split(key)
+    init_key, eval_key = run_keys(cfg.seed)
 
     def train_chunk(state):
         TRACE_COUNTS["train_chunk"] += 1
@@ -126,6 +145,13 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
     compiled_chunk = jax.jit(train_chunk, donate_argnums=0).lower(state).compile()
     compiled_eval = jax.jit(evaluate).lower(state.actor_params, eval_key).compile()
     compile_s = time.perf_counter() - compile_start
+    loop = {"chunk": 0, "train_s": 0.0, "eval_s": 0.0, "wall_s": 0.0}
+    if restored is not None:
+        # After compiling: restored arrays are committed to their device, which would lower to another program
+        # (a compile-cache miss); the compiled one takes them as they are.
+        state = resume_state(restored, state, train_env, folder)
+        loop = {k: restored.loop[k] for k in loop}
+        log(f"resuming {folder.path} from {restored.path.name} (step {restored.step}, evaluation {loop['chunk']})")
 
     replay_ratio = plan.algo.updates_per_cycle / (plan.algo.vector_steps_per_cycle * train_env.num_envs)
     log(
@@ -135,56 +161,123 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
         f"({plan.algo.updates_per_cycle} per {plan.algo.vector_steps_per_cycle} vector steps) | buffer "
         f"{replay_bytes(state.replay) / 2**20:.1f} MiB | compile {compile_s:.1f} s | run dir {folder.path}"
     )
-
-    train_s = eval_s = 0.0
+    first_chunk = loop["chunk"] + 1
+    run_log = RunLogger(cfg.logger, folder.path, plan.env_steps, start_step=(first_chunk - 1) * plan.steps_per_chunk,
+                        log=log)
+    wall_before = loop["wall_s"]  # wall time of the processes before this one (resumed runs)
+    last_saved = loop["chunk"] if restored is not None else None
 
     def run_evaluation(index: int, step: int) -> dict:
-        nonlocal eval_s
         eval_start = time.perf_counter()
-        result = jax.device_get(compiled_eval(state.actor_params, jax.random.fold_in(eval_key, index)))
-        eval_s += time.perf_counter() - eval_start
+        result = jax.device_get(compiled_eval(state.actor_params, evaluation_key(eval_key, index)))
+        loop["eval_s"] += time.perf_counter() - eval_start
         return folder.add_evaluation(step, result.returns, result.lengths)
 
-    last_eval = run_evaluation(0, 0)
-    for chunk in range(1, plan.num_chunks + 1):
-        chunk_start = time.perf_counter()
-        state, metrics = compiled_chunk(state)
-        metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
-        train_s += time.perf_counter() - chunk_start
-        step = chunk * plan.steps_per_chunk
-        check_finite(metrics, step)
-        folder.add_metrics(step, metrics, wall_s=time.perf_counter() - start, train_s=train_s)
-        last_eval = run_evaluation(chunk, step)
-        if cfg.logger.progress:
-            steps_per_s = step / train_s
-            eta = (plan.env_steps - step) * (time.perf_counter() - start - compile_s) / step
-            log(
-                f"step {step:>9d}/{plan.env_steps} | {steps_per_s:8.0f} steps/s | ETA {format_duration(eta)} | "
-                f"eval {last_eval['return_mean']:9.2f} ± {last_eval['return_std']:.2f} "
-                f"(len {last_eval['episode_length_mean']:.0f}) | E {metrics['expected_hold']:.2f} | "
-                f"updates {int(jax.device_get(state.updates))}"
-            )
+    def save_checkpoint(chunk: int) -> None:
+        nonlocal last_saved
+        loop.update(chunk=chunk, wall_s=wall_before + time.perf_counter() - start)
+        checkpoint.save(folder.path, chunk * plan.steps_per_chunk, state,
+                        {**loop, "evaluations": folder.evaluations, "metrics": folder.metrics}, ckpt_settings)
+        last_saved = chunk
+
+    try:
+        if restored is None:
+            run_log.evaluation(0, run_evaluation(0, 0))
+        for chunk in range(first_chunk, plan.num_chunks + 1):
+            chunk_start = time.perf_counter()
+            state, metrics = compiled_chunk(state)
+            metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
+            loop["train_s"] += time.perf_counter() - chunk_start
+            step = chunk * plan.steps_per_chunk
+            check_finite(metrics, step, folder.path)
+            metrics_row = folder.add_metrics(step, metrics, wall_s=wall_before + time.perf_counter() - start,
+                                             train_s=loop["train_s"])
+            last_eval = run_evaluation(chunk, step)
+            if ckpt_settings.enabled and (chunk % ckpt_settings.every == 0 or chunk == plan.num_chunks):
+                save_checkpoint(chunk)
+            done_here = step - (first_chunk - 1) * plan.steps_per_chunk
+            train_here = loop["train_s"] - (restored.loop["train_s"] if restored is not None else 0.0)
+            eta = (plan.env_steps - step) * (time.perf_counter() - start - compile_s) / done_here
+            run_log.evaluation(step, last_eval, metrics_row, steps_per_s=done_here / train_here, eta_s=eta,
+                               updates=int(jax.device_get(state.updates)))
+        if first_chunk > plan.num_chunks:
+            log(f"nothing to train: the run already has {(first_chunk - 1) * plan.steps_per_chunk} env steps "
+                f"(pass total_timesteps=N with a larger N to extend it)")
+        if ckpt_settings.enabled and last_saved != plan.num_chunks:
+            save_checkpoint(plan.num_chunks)
+    finally:
+        run_log.close()
 
     summary = folder.finish(
         env_steps=plan.env_steps,
         updates=int(jax.device_get(state.updates)),
-        wall_s=time.perf_counter() - start,
+        wall_s=wall_before + time.perf_counter() - start,
         compile_s=compile_s,
-        train_s=train_s,
-        eval_s=eval_s,
-        env_steps_per_s=plan.env_steps / train_s,
+        train_s=loop["train_s"],
+        eval_s=loop["eval_s"],
+        env_steps_per_s=plan.env_steps / loop["train_s"] if loop["train_s"] else math.nan,
     )
     log(f"done | final return {summary['final_return']:.2f} | AULC {summary['aulc']:.2f} | "
         f"{summary['env_steps_per_s']:.0f} env steps/s | wall {format_duration(summary['wall_s'])}")
     return summary
 
 
-def check_finite(metrics: dict[str, float], step: int) -> None:
+def evaluation_key(eval_key: jax.Array, index: int) -> jax.Array:
+    """The key of evaluation ``index`` (0 = before training) of a run whose evaluation key is ``eval_key``."""
+    return jax.random.fold_in(eval_key, index)
+
+
+def run_keys(seed: int) -> tuple[jax.Array, jax.Array]:
+    """(init key, evaluation key) of a run with ``seed``."""
+    init_key, eval_key = jax.random.split(jax.random.PRNGKey(seed))
+    return init_key, eval_key
+
+
+# Fields of a train state that describe the episodes running on the training environments. A host simulator's
+# state lives in its worker processes and cannot be restored, so a resumed host run keeps these from its fresh
+# start (new episodes) and restores everything else.
+EPISODE_FIELDS = ("env_state", "sustain", "episode_return")
+
+
+def resume_state(restored: checkpoint.Checkpoint, fresh: Any, train_env: envs.VecEnv, folder: "RunFolder") -> Any:
+    """The train state of ``restored`` (shaped like ``fresh``), with the run folder's rows set back to it."""
+    state = checkpoint.restore_state(restored, fresh)
+    if train_env.backend in envs.HOST_BACKENDS:
+        state = state._replace(**{f: getattr(fresh, f) for f in EPISODE_FIELDS if f in state._fields})
+    for step, path in checkpoint.checkpoint_steps(folder.path):
+        if step > restored.step:  # damaged (validation skipped them); the resumed run writes them again
+            shutil.rmtree(path, ignore_errors=True)
+    folder.restore(restored.loop["evaluations"], restored.loop["metrics"])
+    return state
+
+
+def check_finite(metrics: dict[str, float], step: int, run_dir: str | os.PathLike | None = None) -> None:
+    """Raise TrainingDiverged naming the step and the quantity if a metric or a parameter is NaN or infinite."""
+    problem = None
     if not metrics.pop("params_finite"):
-        raise TrainingDiverged(f"training diverged at step {step}: a network parameter is NaN or infinite")
-    for name, value in metrics.items():
-        if name not in ("finished_return_sum",) and not math.isfinite(value):
-            raise TrainingDiverged(f"training diverged at step {step}: {name} = {value}")
+        problem = "a network parameter is NaN or infinite"
+    else:
+        for name, value in metrics.items():
+            if name not in ("finished_return_sum",) and not math.isfinite(value):
+                problem = f"{name} = {value}"
+                break
+    if problem is None:
+        return
+    kept = ""
+    if run_dir is not None:
+        saved = checkpoint.checkpoint_steps(run_dir)
+        kept = (f"; the last checkpoint, {saved[0][1].name}, is kept (resume={run_dir} continues from it)" if saved
+                else "; no checkpoint was written before it")
+    raise TrainingDiverged(f"training diverged at step {step}: {problem}{kept}")
+
+
+def _run_dir_resolver(resume: str | None, default: str) -> str:
+    # hydra.run.dir: a resumed run writes into its own folder
+    return str(resume) if resume else default
+
+
+if not OmegaConf.has_resolver("susacer_run_dir"):
+    OmegaConf.register_new_resolver("susacer_run_dir", _run_dir_resolver)
 
 
 @hydra.main(config_path="../configs", config_name="config", version_base="1.3")
@@ -194,11 +287,16 @@ def main(cfg: DictConfig) -> None:
     logging.getLogger("jax").setLevel(logging.WARNING)  # Hydra sets the root logger to INFO
     envs.enable_compilation_cache()
     try:
-        train(cfg, HydraConfig.get().runtime.output_dir)
-    except (ConfigError, ValueError, TrainingDiverged) as error:
+        run_dir = HydraConfig.get().runtime.output_dir
+        if cfg.get("resume"):
+            cfg = checkpoint.resume_config(cfg.resume, HydraConfig.get().overrides.task, cfg)
+            run_dir = cfg.resume
+        train(cfg, run_dir)
+    except (ConfigError, ValueError, TrainingDiverged, checkpoint.CheckpointError, OSError) as error:
         if isinstance(error, ValueError) and not isinstance(error, ConfigError) and "env." not in str(error):
             raise
-        print(f"error: {error}", file=sys.stderr)
+        message = f"cannot write the run folder: {error}" if isinstance(error, OSError) else str(error)
+        print(f"error: {message}", file=sys.stderr)
         sys.exit(2)
 
 

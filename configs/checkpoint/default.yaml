@@ -1,0 +1,5 @@
+# Checkpoints in RUN_DIR/checkpoints/ (susacer_jax/checkpoint.py): the whole train state with orbax and the host
+# loop's state, validated by a checksummed manifest. A run that ends also writes one; resume=RUN_DIR continues.
+every: 1                # evaluations between checkpoints; 0: no checkpoints at all
+keep: 3                 # keep the newest K
+replay: true            # include the replay buffer (needed to resume; false: the checkpoint can only be evaluated)

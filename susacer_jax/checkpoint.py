@@ -1,0 +1,253 @@
+"""Checkpoints of a run: the whole train state (orbax) plus the host loop's state, validated before use.
+
+Layout: ``RUN_DIR/checkpoints/step_<env steps, 10 digits>/`` holds orbax's files and, written last, ``susacer.json``:
+a manifest with the size and SHA-256 of every orbax file and the host loop's state (the chunk reached, the
+evaluation and metric rows so far, time totals). Orbax writes a checkpoint into a temporary folder
+(``*.orbax-checkpoint-tmp*``) and renames it into place, and the manifest is itself written atomically after
+that rename, so a folder without a manifest that matches its files is a checkpoint that was cut short or damaged:
+``latest_valid`` skips it with a message and takes the previous good one.
+
+The train state is an opaque pytree; the only field used by name is ``actor_params`` (``restore_actor``, for
+evaluation), and ``replay`` when ``checkpoint.replay=false`` leaves the replay buffer out.
+"""
+
+import dataclasses
+import hashlib
+import json
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import jax
+import orbax.checkpoint as ocp
+
+from susacer_jax.files import write_atomic
+
+FORMAT = 1
+MANIFEST = "susacer.json"
+FOLDER = "checkpoints"
+PREFIX = "step_"
+ORBAX_TMP = ".orbax-checkpoint-tmp"
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint could not be written or used; the message is one line saying which and why."""
+
+
+@dataclasses.dataclass(frozen=True)
+class CheckpointSettings:
+    every: int  # evaluations between checkpoints (the end of a run writes one too); 0: no checkpoints
+    keep: int  # the newest ``keep`` checkpoints are kept
+    replay: bool  # include the replay buffer (needed to resume)
+
+    @property
+    def enabled(self) -> bool:
+        return self.every > 0
+
+
+class Checkpoint(NamedTuple):
+    """One validated checkpoint: its folder, env step, and the host loop state saved with it."""
+
+    path: Path
+    step: int
+    loop: dict  # chunk, evaluations, metrics, train_s, eval_s, wall_s
+    replay: bool
+
+
+def settings(cfg: Any) -> CheckpointSettings:
+    """The checkpoint.* config, checked (one-line ConfigError naming the field)."""
+    from susacer_jax.config import ConfigError  # config imports the algorithms; keep this module light
+
+    node = cfg.get("checkpoint") or {}
+    values = {"every": node.get("every", 1), "keep": node.get("keep", 3), "replay": node.get("replay", True)}
+    for field, low in (("every", 0), ("keep", 1)):
+        value = values[field]
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise ConfigError(f"checkpoint.{field}={value!r} must be an integer >= {low}")
+    if not isinstance(values["replay"], bool):
+        raise ConfigError(f"checkpoint.replay={values['replay']!r} must be true or false")
+    return CheckpointSettings(**values)
+
+
+def checkpoint_root(run_dir: str | Path) -> Path:
+    return Path(run_dir) / FOLDER
+
+
+def step_path(run_dir: str | Path, step: int) -> Path:
+    return checkpoint_root(run_dir) / f"{PREFIX}{step:010d}"
+
+
+def _files(path: Path) -> dict[str, list]:
+    """{relative path: [size, sha256]} of every file in a checkpoint folder but the manifest."""
+    files = {}
+    for file in sorted(p for p in path.rglob("*") if p.is_file() and p.name != MANIFEST):
+        digest = hashlib.sha256()
+        with open(file, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                digest.update(block)
+        files[str(file.relative_to(path))] = [file.stat().st_size, digest.hexdigest()]
+    return files
+
+
+def _saved_tree(state: Any, replay: bool) -> Any:
+    if not replay and hasattr(state, "replay"):
+        return state._replace(replay=None)
+    return state
+
+
+def save(run_dir: str | Path, step: int, state: Any, loop: dict, config: CheckpointSettings) -> Path:
+    """Write the checkpoint of ``state`` at env step ``step`` with the host ``loop`` state; keep the newest K."""
+    path = step_path(run_dir, step)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        remove_unfinished(run_dir)
+        if path.exists():  # a damaged checkpoint at this step, or one from before a resume: replace it
+            shutil.rmtree(path)
+        ocp.PyTreeCheckpointer().save(path.absolute(), _saved_tree(state, config.replay))
+        manifest = {"format": FORMAT, "step": int(step), "replay": config.replay, "files": _files(path),
+                    "loop": loop}
+        write_atomic(path / MANIFEST, json.dumps(manifest) + "\n")
+    except Exception as error:  # orbax and tensorstore wrap OSErrors in their own types: report one line
+        remove_unfinished(run_dir)
+        shutil.rmtree(path, ignore_errors=True)
+        raise CheckpointError(f"could not write checkpoint {path}: {_first_line(error)}") from error
+    prune(run_dir, config.keep)
+    return path
+
+
+def _first_line(error: BaseException) -> str:
+    text = str(error).strip() or type(error).__name__
+    return text.splitlines()[0][:300]
+
+
+def remove_unfinished(run_dir: str | Path) -> None:
+    """Delete orbax's temporary folders (left by a process killed while saving)."""
+    root = checkpoint_root(run_dir)
+    if root.is_dir():
+        for tmp in root.glob(f"*{ORBAX_TMP}*"):
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def checkpoint_steps(run_dir: str | Path) -> list[tuple[int, Path]]:
+    """(step, folder) of every checkpoint folder, newest first (valid or not)."""
+    root = checkpoint_root(run_dir)
+    found = []
+    for path in root.glob(f"{PREFIX}*") if root.is_dir() else ():
+        suffix = path.name[len(PREFIX):]
+        if path.is_dir() and suffix.isdigit():
+            found.append((int(suffix), path))
+    return sorted(found, reverse=True)
+
+
+def prune(run_dir: str | Path, keep: int) -> None:
+    for _, path in checkpoint_steps(run_dir)[keep:]:
+        shutil.rmtree(path, ignore_errors=True)
+
+
+def validate(path: Path) -> Checkpoint:
+    """The checkpoint in ``path``, or CheckpointError saying why it cannot be used."""
+    manifest_path = path / MANIFEST
+    if not manifest_path.is_file():
+        raise CheckpointError(f"{path}: no {MANIFEST} (the checkpoint was not finished)")
+    try:
+        manifest = json.loads(manifest_path.read_text())
+        expected, step, loop = manifest["files"], int(manifest["step"]), manifest["loop"]
+    except (ValueError, KeyError, TypeError) as error:
+        raise CheckpointError(f"{path}: unreadable {MANIFEST} ({_first_line(error)})") from error
+    if manifest.get("format") != FORMAT:
+        raise CheckpointError(f"{path}: checkpoint format {manifest.get('format')!r}, this version reads {FORMAT}")
+    actual = _files(path)
+    for name, (size, digest) in expected.items():
+        if name not in actual:
+            raise CheckpointError(f"{path}: file {name} is missing")
+        if actual[name][0] != size:
+            raise CheckpointError(f"{path}: file {name} has {actual[name][0]} bytes, the manifest says {size}")
+        if actual[name][1] != digest:
+            raise CheckpointError(f"{path}: file {name} does not match its checksum")
+    return Checkpoint(path=path, step=step, loop=loop, replay=bool(manifest.get("replay", True)))
+
+
+def latest_valid(run_dir: str | Path, log: Callable[[str], Any] = print, step: int | None = None) -> Checkpoint | None:
+    """The newest checkpoint that passes ``validate`` (or the one at ``step``); damaged ones are skipped with a
+    message. None when the run has no usable checkpoint."""
+    candidates = checkpoint_steps(run_dir)
+    if step is not None:
+        candidates = [(s, p) for s, p in candidates if s == step]
+        if not candidates:
+            steps = ", ".join(str(s) for s, _ in checkpoint_steps(run_dir)) or "none"
+            raise CheckpointError(f"checkpoint={step}: no checkpoint at that step in {run_dir} (steps: {steps})")
+    for _, path in candidates:
+        try:
+            return validate(path)
+        except CheckpointError as error:
+            log(f"skipping damaged checkpoint: {error}")
+            if step is not None:
+                raise
+    return None
+
+
+def _restore(checkpoint: Checkpoint, target: Any, partial: bool = False) -> Any:
+    try:
+        return ocp.PyTreeCheckpointer().restore(
+            checkpoint.path.absolute(),
+            args=ocp.args.PyTreeRestore(
+                item=target,
+                restore_args=ocp.checkpoint_utils.construct_restore_args(target),
+                partial_restore=partial,
+            ),
+        )
+    except Exception as error:
+        raise CheckpointError(f"could not restore {checkpoint.path}: {_first_line(error)}") from error
+
+
+def restore_state(checkpoint: Checkpoint, like: Any) -> Any:
+    """The saved train state, shaped (and placed) like ``like`` (a freshly initialised state of the same run)."""
+    if not checkpoint.replay:
+        raise CheckpointError(
+            f"{checkpoint.path} was written with checkpoint.replay=false: it holds no replay buffer, so it can be "
+            "evaluated or rendered but not resumed"
+        )
+    return _restore(checkpoint, like)
+
+
+def restore_actor(checkpoint: Checkpoint, like_actor_params: Any) -> Any:
+    """Only the actor parameters of a checkpoint (evaluation and rendering), shaped like ``like_actor_params``."""
+    return _restore(checkpoint, {"actor_params": like_actor_params}, partial=True)["actor_params"]
+
+
+def abstract(tree: Any) -> Any:
+    """Shapes, dtypes and shardings of a pytree of arrays, as restore targets."""
+    return jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=x.sharding), tree)
+
+
+# What a resumed run may change: how long it runs, and how it logs and checkpoints. Anything else would make it
+# another program than the one its checkpoints come from.
+RESUME_OVERRIDABLE = ("resume", "total_timesteps", "logger", "checkpoint")
+
+
+def resume_config(run_dir: str | Path, overrides: list[str], composed: Any) -> Any:
+    """The config of a resumed run: the run's own config.yaml with the allowed command-line ``overrides``
+    (``key=value`` strings as Hydra records them) taken from ``composed`` (the config Hydra composed)."""
+    from omegaconf import OmegaConf
+
+    from susacer_jax.config import ConfigError
+
+    keys = [o.lstrip("~+").split("=", 1)[0] for o in overrides]
+    for key, override in zip(keys, overrides, strict=True):
+        if key.split(".")[0] not in RESUME_OVERRIDABLE:
+            raise ConfigError(
+                f"resume: {override} would change the run; only total_timesteps, logger.* and checkpoint.* can be "
+                "given with resume=RUN_DIR"
+            )
+    config_path = Path(run_dir) / "config.yaml"
+    if not config_path.is_file():
+        raise ConfigError(f"resume={run_dir} is not a run folder (it has no config.yaml)")
+    cfg = OmegaConf.load(config_path)
+    OmegaConf.set_struct(cfg, False)
+    for group in ("logger", "checkpoint"):  # run folders from before a knob existed get its default
+        cfg[group] = OmegaConf.merge(composed[group], cfg.get(group) or {})
+    for key in keys:
+        OmegaConf.update(cfg, key, OmegaConf.select(composed, key), merge=False)
+    cfg.resume = str(run_dir)
+    return cfg

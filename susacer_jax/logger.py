@@ -1,0 +1,90 @@
+"""What a run shows while it trains: TensorBoard scalars beside the CSV files, and progress on the console.
+
+``logger.tensorboard`` writes ``RUN_DIR/tensorboard/`` (tensorboardX): every evaluation's return statistics under
+``eval/``, every training metric of the interval (training return, losses, mean importance weight, fraction of
+truncated weights, E_t, p_t, ...) under ``train/`` and the throughput under ``perf/``. ``logger.progress`` shows a
+rich progress bar when stdout is a terminal and one plain line per evaluation otherwise (logs, tests, SLURM).
+"""
+
+import math
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+TENSORBOARD_FOLDER = "tensorboard"
+
+
+def format_duration(seconds: float) -> str:
+    seconds = int(round(seconds))
+    return f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"
+
+
+def progress_line(step: int, total: int, steps_per_s: float, eta_s: float, evaluation: dict, metrics: dict,
+                  updates: int) -> str:
+    """The plain progress line of one evaluation interval."""
+    hold = f" | E {metrics['expected_hold']:.2f}" if "expected_hold" in metrics else ""
+    return (
+        f"step {step:>9d}/{total} | {steps_per_s:8.0f} steps/s | ETA {format_duration(eta_s)} | "
+        f"eval {evaluation['return_mean']:9.2f} ± {evaluation['return_std']:.2f} "
+        f"(len {evaluation['episode_length_mean']:.0f}){hold} | updates {updates}"
+    )
+
+
+class RunLogger:
+    """TensorBoard writer and console progress of one run (host-side I/O only; nothing here touches JAX)."""
+
+    def __init__(self, logger_cfg: Any, run_dir: str | Path, total_steps: int, start_step: int = 0,
+                 log: Callable[[str], Any] = print, stream=None):
+        self.total_steps = total_steps
+        self.log = log
+        self.show_progress = bool(logger_cfg.get("progress", True))
+        self.writer = None
+        if logger_cfg.get("tensorboard", True):
+            from tensorboardX import SummaryWriter
+
+            # On resume, TensorBoard drops what an interrupted process wrote after the checkpoint (purge_step).
+            self.writer = SummaryWriter(str(Path(run_dir) / TENSORBOARD_FOLDER), flush_secs=30,
+                                        purge_step=start_step + 1 if start_step else None)
+        stream = sys.stdout if stream is None else stream
+        self.bar = None
+        if self.show_progress and stream.isatty():
+            from rich.console import Console
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+            self.bar = Progress(TextColumn("[bold]train"), BarColumn(), MofNCompleteColumn(), TextColumn("steps"),
+                                TimeRemainingColumn(), TextColumn("{task.description}"),
+                                console=Console(file=stream), transient=False)
+            self.task = self.bar.add_task("", total=total_steps, completed=start_step)
+            self.bar.start()
+            self.log = self.bar.console.print
+
+    def evaluation(self, step: int, evaluation: dict, metrics: dict | None = None, steps_per_s: float = math.nan,
+                   eta_s: float = math.nan, updates: int = 0) -> None:
+        """Record one evaluation (a row of evaluations.csv) and the interval's metrics (a row of metrics.csv)."""
+        if self.writer is not None:
+            for name, value in evaluation.items():
+                if name != "step":
+                    self.writer.add_scalar(f"eval/{name}", value, step)
+            for name, value in (metrics or {}).items():
+                if name != "step" and isinstance(value, int | float) and math.isfinite(value):
+                    self.writer.add_scalar(f"train/{name}", value, step)
+            if math.isfinite(steps_per_s):
+                self.writer.add_scalar("perf/env_steps_per_s", steps_per_s, step)
+        if metrics is None or not self.show_progress:
+            return
+        if self.bar is not None:
+            hold = f" E {metrics['expected_hold']:.2f}" if "expected_hold" in metrics else ""
+            self.bar.update(self.task, completed=step, description=(
+                f"{steps_per_s:.0f} steps/s | eval {evaluation['return_mean']:.2f} ± {evaluation['return_std']:.2f}"
+                f"{hold}"))
+        else:
+            self.log(progress_line(step, self.total_steps, steps_per_s, eta_s, evaluation, metrics, updates))
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.stop()
+            self.bar = None
+        if self.writer is not None:
+            self.writer.close()
+            self.writer = None
