@@ -11,9 +11,11 @@ The train state is an opaque pytree; the only field used by name is ``actor_para
 evaluation), and ``replay`` when ``checkpoint.replay=false`` leaves the replay buffer out.
 """
 
+import contextlib
 import dataclasses
 import hashlib
 import json
+import logging
 import shutil
 from collections.abc import Callable
 from pathlib import Path
@@ -29,6 +31,7 @@ MANIFEST = "susacer.json"
 FOLDER = "checkpoints"
 PREFIX = "step_"
 ORBAX_TMP = ".orbax-checkpoint-tmp"
+SPACE_MARGIN = 1 << 20  # bytes of metadata beyond the arrays' own, a generous bound
 
 
 class CheckpointError(RuntimeError):
@@ -104,16 +107,39 @@ def save(run_dir: str | Path, step: int, state: Any, loop: dict, config: Checkpo
         remove_unfinished(run_dir)
         if path.exists():  # a damaged checkpoint at this step, or one from before a resume: replace it
             shutil.rmtree(path)
-        ocp.PyTreeCheckpointer().save(path.absolute(), _saved_tree(state, config.replay))
+        tree = _saved_tree(state, config.replay)
+        # Check the space first: a write that fails inside orbax's threads leaves noise on stderr.
+        need = sum(x.nbytes for x in jax.tree.leaves(tree)) + SPACE_MARGIN
+        free = shutil.disk_usage(path.parent).free
+        if free < need:
+            raise CheckpointError(f"could not write checkpoint {path}: not enough free disk space (it needs about "
+                                  f"{need / 2**20:.1f} MiB, {free / 2**20:.1f} MiB are free)")
+        with _orbax_quiet():
+            ocp.PyTreeCheckpointer().save(path.absolute(), tree)
         manifest = {"format": FORMAT, "step": int(step), "replay": config.replay, "files": _files(path),
                     "loop": loop}
         write_atomic(path / MANIFEST, json.dumps(manifest) + "\n")
     except Exception as error:  # orbax and tensorstore wrap OSErrors in their own types: report one line
         remove_unfinished(run_dir)
         shutil.rmtree(path, ignore_errors=True)
+        if isinstance(error, CheckpointError):
+            raise
         raise CheckpointError(f"could not write checkpoint {path}: {_first_line(error)}") from error
     prune(run_dir, config.keep)
     return path
+
+
+@contextlib.contextmanager
+def _orbax_quiet():
+    """Orbax logs a failed write's traceback from its writer thread (absl logging); the error is reported once,
+    as one line, by ``save``."""
+    absl_logger = logging.getLogger("absl")
+    level = absl_logger.level
+    absl_logger.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        absl_logger.setLevel(level)
 
 
 def _first_line(error: BaseException) -> str:

@@ -43,16 +43,20 @@ def render_run(run_dir: str | Path, out: str | Path | None = None, step: int | N
     """Render one episode of the run's checkpoint to an HTML file; returns its path."""
     import jax
     from brax.io import html
+    from omegaconf import OmegaConf
 
     import envs
     from envs.brax_env import load_brax_env
     from susacer_jax.files import write_atomic
 
     run_dir = Path(run_dir)
+    config_path = run_dir / "config.yaml"
+    if backend is None and config_path.is_file():
+        backend = OmegaConf.load(config_path).env.backend
+    if backend is not None and backend not in envs.BRAX_BACKENDS:  # checked before a host simulator starts
+        raise ConfigError(f"env.backend={backend!r}: render needs a Brax backend ({', '.join(envs.BRAX_BACKENDS)});"
+                          f" pass env.backend=... to render the policy on one")
     policy = load_policy(run_dir, step, backend, num_envs=1, log=log)
-    if policy.env.backend not in envs.BRAX_BACKENDS:
-        raise ConfigError(f"env.backend={policy.env.backend!r}: render needs a Brax backend "
-                          f"({', '.join(envs.BRAX_BACKENDS)}); pass env.backend=... to render the policy there")
     seed = policy.cfg.seed if seed is None else seed
     states, episode_return = episode_states(policy, seed)
     sys_ = load_brax_env(policy.cfg.env.name, policy.env.backend).sys

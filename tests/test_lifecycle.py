@@ -1,0 +1,299 @@
+"""A run's lifecycle: checkpoints, resume (also after SIGKILL), damaged checkpoints, divergence, disk errors,
+TensorBoard and progress output, and the evaluate and render commands."""
+
+import base64
+import csv
+import io
+import json
+import os
+import random
+import re
+import shutil
+import signal
+import struct
+import subprocess
+import sys
+import time
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import TINY, compose_config
+
+from susacer_jax import checkpoint
+from susacer_jax import train as train_module
+from susacer_jax.config import ConfigError
+from susacer_jax.evaluate import evaluate_run
+from susacer_jax.logger import RunLogger
+from susacer_jax.render import render_run
+
+REPO = Path(__file__).resolve().parents[1]
+QUIET = lambda *_: None  # noqa: E731
+
+
+def _rows(path: Path) -> list[dict]:
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def _resume(run_dir: Path, *overrides: str, log=QUIET) -> dict:
+    """Resume in this process exactly as ``python -m susacer_jax.train resume=RUN_DIR overrides...`` does."""
+    task = [f"resume={run_dir}", *overrides]
+    cfg = checkpoint.resume_config(run_dir, task, compose_config(*TINY, *task))
+    return train_module.train(cfg, run_dir, log=log)
+
+
+@pytest.fixture(scope="module")
+def reference_run(tmp_path_factory) -> Path:
+    """An uninterrupted TINY run (1200 steps, evaluations at 0, 400, 800, 1200, checkpoints at 400, 800, 1200)."""
+    run_dir = tmp_path_factory.mktemp("reference") / "run"
+    train_module.train(compose_config(*TINY), run_dir, log=QUIET)
+    return run_dir
+
+
+def test_checkpoints_are_written_at_every_evaluation_and_validated(reference_run):
+    steps = [s for s, _ in checkpoint.checkpoint_steps(reference_run)]
+    assert steps == [1200, 800, 400]  # keep=3; the end of the run is one of them
+    latest = checkpoint.validate(checkpoint.step_path(reference_run, 1200))
+    assert latest.step == 1200 and latest.loop["chunk"] == 3 and latest.replay
+    # The host loop state holds the rows written so far, so a resumed run rewrites the same CSV files.
+    assert [r["step"] for r in latest.loop["evaluations"]] == [0, 400, 800, 1200]
+    assert [float(r["return_mean"]) for r in _rows(reference_run / "evaluations.csv")] == [
+        r["return_mean"] for r in latest.loop["evaluations"]]
+    assert not list((reference_run / "checkpoints").glob(f"*{checkpoint.ORBAX_TMP}*"))
+
+
+def test_resume_extends_a_finished_run_to_the_same_evaluations(reference_run, tmp_path):
+    run_dir = tmp_path / "run"
+    train_module.train(compose_config(*TINY, "total_timesteps=800", "checkpoint.keep=2"), run_dir, log=QUIET)
+    assert len(_rows(run_dir / "evaluations.csv")) == 3
+    messages = []
+    summary = _resume(run_dir, "total_timesteps=1200", log=messages.append)
+    assert any("resuming" in m and "step 800" in m for m in messages)
+    assert (run_dir / "evaluations.csv").read_text() == (reference_run / "evaluations.csv").read_text()
+    reference_summary = json.loads((reference_run / "summary.json").read_text())
+    assert summary["updates"] == reference_summary["updates"] and summary["env_steps"] == 1200
+    # Training metrics agree too (all but the wall-clock columns).
+    timing = {"wall_s", "train_s"}
+    for ours, theirs in zip(_rows(run_dir / "metrics.csv"), _rows(reference_run / "metrics.csv"), strict=True):
+        assert {k: v for k, v in ours.items() if k not in timing} == {k: v for k, v in theirs.items()
+                                                                      if k not in timing}
+    assert [s for s, _ in checkpoint.checkpoint_steps(run_dir)] == [1200, 800]  # checkpoint.keep=2
+    # Resuming a finished run without a longer budget trains nothing and says so.
+    messages.clear()
+    _resume(run_dir, log=messages.append)
+    assert any("nothing to train" in m for m in messages)
+    assert (run_dir / "evaluations.csv").read_text() == (reference_run / "evaluations.csv").read_text()
+
+
+def test_resume_allows_only_budget_logger_and_checkpoint_overrides(reference_run, tmp_path):
+    with pytest.raises(ConfigError) as error:
+        checkpoint.resume_config(reference_run, [f"resume={reference_run}", "algo.n=3"], compose_config(*TINY))
+    assert "algo.n=3" in str(error.value) and "\n" not in str(error.value)
+    with pytest.raises(ConfigError, match="not a run folder"):
+        checkpoint.resume_config(tmp_path, [f"resume={tmp_path}"], compose_config(*TINY))
+    task = [f"resume={reference_run}", "total_timesteps=5000", "checkpoint.keep=1"]
+    cfg = checkpoint.resume_config(reference_run, task, compose_config(*TINY, "seed=7", *task))
+    assert cfg.total_timesteps == 5000 and cfg.checkpoint.keep == 1
+    assert cfg.seed == 0  # the run's own config, not the composed one
+
+
+def test_sigkill_at_a_random_moment_then_resume_gives_the_same_evaluations(tmp_path):
+    overrides = [*TINY, "total_timesteps=4000"]  # 10 evaluation intervals
+    run_dir = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "susacer_jax.train", *overrides, f"hydra.run.dir={run_dir}"],
+        cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        deadline = time.monotonic() + 300
+        while not checkpoint.checkpoint_steps(run_dir) and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+        time.sleep(random.Random(6).uniform(0.0, 2.0))  # somewhere in the training loop (chunk, eval or save)
+        assert proc.poll() is None, "the run ended before it was killed: " + proc.stderr.read()[-2000:]
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == -signal.SIGKILL
+    evaluated = [int(r["step"]) for r in _rows(run_dir / "evaluations.csv")]
+
+    resumed = subprocess.run([sys.executable, "-m", "susacer_jax.train", f"resume={run_dir}"], cwd=REPO,
+                             capture_output=True, text=True, timeout=600)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    match = re.search(r"resuming .* \(step (\d+),", resumed.stdout)
+    assert match, resumed.stdout
+    assert int(match.group(1)) >= evaluated[-1] - 400  # at most one evaluation interval of work lost
+
+    uninterrupted = tmp_path / "uninterrupted"
+    train_module.train(compose_config(*overrides), uninterrupted, log=QUIET)
+    assert (run_dir / "evaluations.csv").read_text() == (uninterrupted / "evaluations.csv").read_text()
+
+
+def test_damaged_checkpoints_are_skipped_with_a_message(reference_run, tmp_path):
+    run_dir = tmp_path / "run"
+    shutil.copytree(reference_run, run_dir)
+    # A truncated data file in the newest checkpoint (as a full disk or a copy cut short leaves it).
+    newest = checkpoint.step_path(run_dir, 1200)
+    data = max((p for p in newest.rglob("*") if p.is_file() and p.name != checkpoint.MANIFEST),
+               key=lambda p: p.stat().st_size)
+    data.write_bytes(data.read_bytes()[: data.stat().st_size // 2])
+    messages = []
+    found = checkpoint.latest_valid(run_dir, messages.append)
+    assert found.step == 800
+    assert len(messages) == 1 and "skipping damaged checkpoint" in messages[0] and data.name in messages[0]
+    # The resumed run redoes the last interval and ends where the uninterrupted one did.
+    _resume(run_dir)
+    assert (run_dir / "evaluations.csv").read_text() == (reference_run / "evaluations.csv").read_text()
+    assert checkpoint.validate(newest).step == 1200
+
+    # A same-size corruption is caught by the checksum, a missing manifest as an unfinished checkpoint.
+    middle = checkpoint.step_path(run_dir, 800)
+    data = max((p for p in middle.rglob("*") if p.is_file() and p.name != checkpoint.MANIFEST),
+               key=lambda p: p.stat().st_size)
+    raw = bytearray(data.read_bytes())
+    raw[len(raw) // 2] ^= 0xFF
+    data.write_bytes(bytes(raw))
+    with pytest.raises(checkpoint.CheckpointError, match="checksum"):
+        checkpoint.validate(middle)
+    (checkpoint.step_path(run_dir, 400) / checkpoint.MANIFEST).unlink()
+    with pytest.raises(checkpoint.CheckpointError, match="not finished"):
+        checkpoint.validate(checkpoint.step_path(run_dir, 400))
+
+
+def test_nan_stops_the_run_with_step_and_quantity_keeping_the_last_good_checkpoint(tmp_path):
+    # No learning in the first interval, then an actor step size that overflows float32 within a few updates.
+    cfg = compose_config(*TINY, "algo.learning_starts=400", "algo.actor_lr=1e38")
+    run_dir = tmp_path / "run"
+    with pytest.raises(train_module.TrainingDiverged) as error:
+        train_module.train(cfg, run_dir, log=QUIET)
+    message = str(error.value)
+    assert message.startswith("training diverged at step 800: ") and "\n" not in message
+    assert re.search(r"(a network parameter is NaN or infinite|[a-z_]+ = (nan|inf|-inf))", message), message
+    assert "step_0000000400" in message
+    assert [s for s, _ in checkpoint.checkpoint_steps(run_dir)] == [400]
+    assert checkpoint.validate(checkpoint.step_path(run_dir, 400)).loop["chunk"] == 1
+    assert [int(r["step"]) for r in _rows(run_dir / "evaluations.csv")] == [0, 400]
+
+
+def test_unwritable_run_folder_is_one_clear_error(tmp_path):
+    # (When Hydra itself cannot create hydra.run.dir, Hydra reports it before the trainer starts.)
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    with pytest.raises(OSError) as error:
+        train_module.train(compose_config(*TINY), blocker / "run", log=QUIET)
+    assert "Not a directory" in str(error.value) and "\n" not in str(error.value)
+
+
+def test_full_disk_is_one_clear_error(tmp_path):
+    mount_point = tmp_path / "small_disk"
+    mount_point.mkdir()
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=96k", "tmpfs", str(mount_point)],
+                             capture_output=True)
+    if mounted.returncode != 0:
+        pytest.skip("cannot mount a small tmpfs here (needs root): " + mounted.stderr.decode().strip())
+    try:
+        result = subprocess.run(
+            [sys.executable, "-m", "susacer_jax.train", *TINY, f"hydra.run.dir={mount_point / 'run'}"],
+            cwd=REPO, capture_output=True, text=True, timeout=300,
+        )
+        lines = [line for line in result.stderr.splitlines() if line.startswith("error:")]
+        assert result.returncode == 2, result.stderr[-3000:]
+        assert "Traceback" not in result.stderr, result.stderr[-3000:]
+        assert len(lines) == 1 and lines[0].startswith("error: could not write checkpoint "), lines
+        assert "not enough free disk space" in lines[0]
+        assert not list((mount_point / "run" / "checkpoints").iterdir())  # nothing half-written is left
+    finally:
+        subprocess.run(["umount", str(mount_point)], check=True)
+
+
+def _read_scalars(folder: Path) -> dict[str, list[tuple[int, float]]]:
+    """TensorBoard event files -> {tag: [(step, value)]}, read as TFRecords with tensorboardX's protobufs."""
+    from tensorboardX.proto import event_pb2
+
+    scalars: dict[str, list] = {}
+    for path in sorted(folder.glob("events.out.tfevents.*")):
+        data = path.read_bytes()
+        offset = 0
+        while offset < len(data):
+            (length,) = struct.unpack("<Q", data[offset : offset + 8])
+            event = event_pb2.Event.FromString(data[offset + 12 : offset + 12 + length])
+            offset += 12 + length + 4
+            for value in event.summary.value:
+                scalars.setdefault(value.tag, []).append((event.step, value.simple_value))
+    return scalars
+
+
+def test_tensorboard_scalars_beside_the_csv(reference_run):
+    scalars = _read_scalars(reference_run / "tensorboard")
+    evaluations = _rows(reference_run / "evaluations.csv")
+    assert scalars["eval/return_mean"] == [(int(r["step"]), pytest.approx(float(r["return_mean"])))
+                                           for r in evaluations]
+    for tag in ("train/actor_loss", "train/critic_loss", "train/mean_weight", "train/truncated_fraction",
+                "train/expected_hold", "train/p", "train/train_return_mean", "perf/env_steps_per_s"):
+        assert [step for step, _ in scalars[tag]] == [400, 800, 1200], tag
+    metrics = _rows(reference_run / "metrics.csv")
+    assert [v for _, v in scalars["train/mean_weight"]] == pytest.approx([float(r["mean_weight"]) for r in metrics])
+
+
+class _Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_progress_is_a_bar_on_a_terminal_and_plain_lines_otherwise(tmp_path):
+    logger_cfg = {"progress": True, "tensorboard": False}
+    evaluation = {"step": 400, "return_mean": 12.5, "return_std": 1.0, "episode_length_mean": 12.0}
+    metrics = {"step": 400, "expected_hold": 1.5}
+    lines = []
+    plain = RunLogger(logger_cfg, tmp_path, total_steps=1200, log=lines.append, stream=io.StringIO())
+    plain.evaluation(400, evaluation, metrics, steps_per_s=1000.0, eta_s=0.8, updates=100)
+    plain.close()
+    assert len(lines) == 1 and lines[0].startswith("step       400/1200 |") and "eval     12.50 ± 1.00" in lines[0]
+    terminal = _Terminal()
+    bar = RunLogger(logger_cfg, tmp_path, total_steps=1200, log=lines.append, stream=terminal)
+    bar.evaluation(400, evaluation, metrics, steps_per_s=1000.0, eta_s=0.8, updates=100)
+    bar.close()
+    assert len(lines) == 1  # the bar replaced the plain lines
+    assert "400/1200" in terminal.getvalue() and "eval 12.50" in terminal.getvalue()
+
+
+def test_evaluate_reproduces_the_runs_last_evaluation(reference_run):
+    last = _rows(reference_run / "evaluations.csv")[-1]
+    result = evaluate_run(reference_run, log=QUIET)
+    assert result["checkpoint_step"] == int(last["step"]) == 1200
+    for field in ("return_mean", "return_std", "return_min", "return_max", "episode_length_mean"):
+        assert result[field] == float(last[field]), field
+    written = reference_run / "evaluate" / "step_1200-generalized-seed0-2ep.json"
+    assert json.loads(written.read_text())["returns"] == result["returns"]
+    # A named checkpoint, more episodes, another Brax backend of the same env (the command line).
+    from susacer_jax.evaluate import main
+
+    assert main([str(reference_run), "episodes=3", "checkpoint=800", "env.backend=spring", "seed=1"]) == 0
+    other = json.loads((reference_run / "evaluate" / "step_800-spring-seed1-3ep.json").read_text())
+    assert other["episodes"] == 3 and len(other["returns"]) == 3 and other["backend"] == "spring"
+    assert main([str(reference_run), "episodes=0"]) == 2
+
+
+def test_render_writes_an_html_viewer_with_the_episodes_frames(reference_run, tmp_path):
+    from susacer_jax.evaluate import load_policy
+    from susacer_jax.render import episode_states
+
+    out = render_run(reference_run, out=tmp_path / "episode.html", log=QUIET)
+    page = out.read_text()
+    assert page.startswith("<!DOCTYPE html>") and "brax-viewer" in page
+    system = json.loads(zlib.decompress(base64.b64decode(re.search(r'var system = "([^"]*)"', page).group(1))))
+    # The same episode, stepped again: the page holds one frame per step plus the start, body by body.
+    states, _ = episode_states(load_policy(reference_run, num_envs=1, log=QUIET), seed=0)
+    frames = system["states"]["x"]
+    assert len(frames) == len(states) >= 2
+    for frame, state in zip(frames, states, strict=True):
+        np.testing.assert_allclose(np.array(frame["pos"]), np.asarray(state.x.pos), rtol=1e-6, atol=1e-7)
+
+
+def test_render_refuses_host_backends_with_one_line(reference_run):
+    from susacer_jax.render import main
+
+    assert main([str(reference_run), "env.backend=pybullet"]) == 2
