@@ -297,3 +297,22 @@ def test_render_refuses_host_backends_with_one_line(reference_run):
     from susacer_jax.render import main
 
     assert main([str(reference_run), "env.backend=pybullet"]) == 2
+
+
+def test_analysis_notebook_executes_on_a_run(reference_run, tmp_path, monkeypatch):
+    import nbformat
+    from nbclient import NotebookClient
+
+    notebook = nbformat.read(REPO / "notebooks" / "analysis.ipynb", as_version=4)
+    report_dir = tmp_path / "report"
+    monkeypatch.setenv("SUSACER_RUNS", str(reference_run))
+    monkeypatch.setenv("SUSACER_REPORT", str(report_dir))
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
+    monkeypatch.delenv("MPLBACKEND", raising=False)  # the kernel's inline backend puts figures in the outputs
+    NotebookClient(notebook, timeout=300, kernel_name="python3",
+                   resources={"metadata": {"path": str(REPO / "notebooks")}}).execute()
+    outputs = [o for cell in notebook.cells if cell.cell_type == "code" for o in cell.get("outputs", [])]
+    assert not [o for o in outputs if o.output_type == "error"]
+    assert any("last at step 1200" in o.get("text", "") for o in outputs)
+    assert sum("image/png" in o.get("data", {}) for o in outputs) >= 3  # two figures and the report's curves
+    assert (report_dir / "results.md").is_file() and (report_dir / "results.csv").is_file()
