@@ -242,11 +242,6 @@ def restore_actor(checkpoint: Checkpoint, like_actor_params: Any) -> Any:
     return _restore(checkpoint, {"actor_params": like_actor_params}, partial=True)["actor_params"]
 
 
-def abstract(tree: Any) -> Any:
-    """Shapes, dtypes and shardings of a pytree of arrays, as restore targets."""
-    return jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=x.sharding), tree)
-
-
 # What a resumed run may change: how long it runs, and how it logs and checkpoints. Anything else would make it
 # another program than the one its checkpoints come from.
 RESUME_OVERRIDABLE = ("resume", "total_timesteps", "logger", "checkpoint")
