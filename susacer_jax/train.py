@@ -128,6 +128,8 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
     eval_env = envs.make(env_cfg.name, env_cfg.backend, cfg.eval.episodes, env_cfg.episode_length)
     agent = build_agent(plan, train_env)
     restored = checkpoint.latest_valid(run_dir, log) if cfg.get("resume") else None
+    if cfg.get("resume") and restored is None:
+        log(f"resume: {run_dir} has no valid checkpoint; the run starts from the beginning")
     folder = RunFolder(run_dir, resolved_config(cfg, train_env.backend))
 
     init_key, eval_key = run_keys(cfg.seed)

@@ -87,7 +87,9 @@ def test_sweep_point_equals_the_single_run(swept):
     point, single = swept["dirs"][SINGLE], swept["single"]
     assert_same_run(point, single)
     # The same run folder format: files, config, metrics columns, summary fields.
-    assert {p.name for p in point.iterdir()} == {p.name for p in single.iterdir()}
+    # (Sweep points write no checkpoints and no TensorBoard events; a single run writes both.)
+    lifecycle = {"checkpoints", "tensorboard"}
+    assert {p.name for p in point.iterdir()} == {p.name for p in single.iterdir()} - lifecycle
     assert yaml.safe_load((point / "config.yaml").read_text()) == yaml.safe_load((single / "config.yaml").read_text())
     assert list(_read_csv(point / "metrics.csv")[0]) == list(_read_csv(single / "metrics.csv")[0])
     ours_summary = json.loads((point / "summary.json").read_text())
