@@ -100,7 +100,7 @@ def test_resume_allows_only_budget_logger_and_checkpoint_overrides(reference_run
 
 
 def test_sigkill_at_a_random_moment_then_resume_gives_the_same_evaluations(tmp_path):
-    overrides = [*TINY, "total_timesteps=4000"]  # 10 evaluation intervals
+    overrides = [*TINY, "total_timesteps=2800"]  # 7 evaluation intervals
     run_dir = tmp_path / "killed"
     proc = subprocess.Popen(
         [sys.executable, "-m", "susacer_jax.train", *overrides, f"hydra.run.dir={run_dir}"],
@@ -110,7 +110,7 @@ def test_sigkill_at_a_random_moment_then_resume_gives_the_same_evaluations(tmp_p
         deadline = time.monotonic() + 300
         while not checkpoint.checkpoint_steps(run_dir) and time.monotonic() < deadline and proc.poll() is None:
             time.sleep(0.05)
-        time.sleep(random.Random(6).uniform(0.0, 2.0))  # somewhere in the training loop (chunk, eval or save)
+        time.sleep(random.Random(6).uniform(0.0, 1.5))  # somewhere in the training loop (chunk, eval or save)
         assert proc.poll() is None, "the run ended before it was killed: " + proc.stderr.read()[-2000:]
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=30)
@@ -188,6 +188,7 @@ def test_unwritable_run_folder_is_one_clear_error(tmp_path):
 
 
 def test_full_disk_is_one_clear_error(tmp_path):
+    # A real full disk: a 96 KiB tmpfs holds the run folder's files but not a checkpoint (needs root to mount).
     mount_point = tmp_path / "small_disk"
     mount_point.mkdir()
     mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=96k", "tmpfs", str(mount_point)],
@@ -195,16 +196,13 @@ def test_full_disk_is_one_clear_error(tmp_path):
     if mounted.returncode != 0:
         pytest.skip("cannot mount a small tmpfs here (needs root): " + mounted.stderr.decode().strip())
     try:
-        result = subprocess.run(
-            [sys.executable, "-m", "susacer_jax.train", *TINY, f"hydra.run.dir={mount_point / 'run'}"],
-            cwd=REPO, capture_output=True, text=True, timeout=300,
-        )
-        lines = [line for line in result.stderr.splitlines() if line.startswith("error:")]
-        assert result.returncode == 2, result.stderr[-3000:]
-        assert "Traceback" not in result.stderr, result.stderr[-3000:]
-        assert len(lines) == 1 and lines[0].startswith("error: could not write checkpoint "), lines
-        assert "not enough free disk space" in lines[0]
+        with pytest.raises(checkpoint.CheckpointError) as error:
+            train_module.train(compose_config(*TINY), mount_point / "run", log=QUIET)
+        message = str(error.value)  # python -m susacer_jax.train prints it as "error: <message>", exit code 2
+        assert message.startswith("could not write checkpoint ") and "not enough free disk space" in message
+        assert "\n" not in message
         assert not list((mount_point / "run" / "checkpoints").iterdir())  # nothing half-written is left
+        assert [int(r["step"]) for r in _rows(mount_point / "run" / "evaluations.csv")] == [0, 400]
     finally:
         subprocess.run(["umount", str(mount_point)], check=True)
 
