@@ -1,4 +1,4 @@
-"""Diagonal Gaussian log-density, the only distribution SusACER needs (its std is fixed, not learnt)."""
+"""Diagonal Gaussian log-density (SusACER: a fixed std) and entropy (PPO: a learnt, state-independent std)."""
 
 import math
 
@@ -17,3 +17,11 @@ def gaussian_log_prob(action: jax.Array, mean: jax.Array, std: jax.Array) -> jax
     z = (action - mean) / std
     log_std = jnp.broadcast_to(jnp.log(std), action.shape)
     return jnp.sum(-0.5 * z**2 - log_std - 0.5 * math.log(2 * math.pi), axis=-1)
+
+
+def gaussian_entropy(log_std: jax.Array) -> jax.Array:
+    """Entropy of N(mean, diag(exp(log_std))^2), independent of the mean: sum_k log_std_k + 0.5 log(2 pi e).
+
+    Args: log_std: [..., action_dim]. Returns: [...].
+    """
+    return jnp.sum(log_std + 0.5 * math.log(2 * math.pi * math.e), axis=-1)

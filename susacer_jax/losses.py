@@ -117,3 +117,91 @@ def actor_loss(
     Args: log_prob_first: [B]; mean_first: [B, action_dim]; d: [B]; penalty_coef: [].
     """
     return -jnp.mean(log_prob_first * d) + penalty_coef * jnp.mean(bound_penalty(mean_first))
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# PPO (susacer_jax.algos.ppo). Shapes: T = rollout horizon (vector steps), N = environments, M = minibatch size.
+# ---------------------------------------------------------------------------------------------------------------
+
+
+def gae_advantages(
+    rewards: jax.Array,
+    values: jax.Array,
+    final_values: jax.Array,
+    terminated: jax.Array,
+    truncated: jax.Array,
+    gamma: jax.Array,
+    gae_lambda: jax.Array,
+) -> jax.Array:
+    """Generalised advantage estimates A_t = sum_k (gamma lambda)^k delta_{t+k}, cut at episode ends.
+
+    delta_t = r_t + gamma V'_t - V(s_t), where V'_t is 0 if step t terminated and otherwise V of the observation
+    step t reached (``final_values``: the true final observation after a truncation, the next observation s_{t+1}
+    inside an episode and at the rollout's end). The sum stops after any episode end (terminated or truncated),
+    since the next stored step belongs to a new episode.
+
+    Args:
+      rewards, values, final_values: [T, N] (values: V(s_t) of the stored observations).
+      terminated, truncated: [T, N] bool.
+      gamma, gae_lambda: [] discount and GAE lambda.
+    Returns: [T, N] advantages (the value targets are advantages + values).
+    """
+    next_values = jnp.where(terminated, 0.0, final_values)
+    deltas = rewards + gamma * next_values - values
+    continues = 1.0 - (terminated | truncated).astype(rewards.dtype)
+
+    def backward(later_advantage, step):
+        delta, cont = step
+        advantage = delta + gamma * gae_lambda * cont * later_advantage
+        return advantage, advantage
+
+    _, advantages = jax.lax.scan(backward, jnp.zeros_like(rewards[0]), (deltas, continues), reverse=True)
+    return advantages
+
+
+def normalize_advantages(advantages: jax.Array, eps: float = 1e-8) -> jax.Array:
+    """(A - mean A) / (std A + eps) over a minibatch [M] (population std, ddof 0)."""
+    return (advantages - jnp.mean(advantages)) / (jnp.std(advantages) + eps)
+
+
+def clipped_surrogate_loss(log_ratio: jax.Array, advantages: jax.Array, clip: jax.Array) -> jax.Array:
+    """PPO's clipped objective, negated: -mean min(r A, clip(r, 1 - eps, 1 + eps) A), r = exp(log_ratio).
+
+    Args: log_ratio: [M] log pi(a|s) - log pi_old(a|s); advantages: [M]; clip: [] epsilon.
+    Returns: [].
+    """
+    ratio = jnp.exp(log_ratio)
+    clipped = jnp.clip(ratio, 1.0 - clip, 1.0 + clip)
+    return -jnp.mean(jnp.minimum(ratio * advantages, clipped * advantages))
+
+
+VALUE_CLIP_MODES = ("loss", "delta")
+
+
+def clipped_value_loss(
+    values: jax.Array, old_values: jax.Array, targets: jax.Array, value_clip: jax.Array, mode: str = "loss"
+) -> jax.Array:
+    """Squared value error with one of two clippings (``value_clip`` = inf disables either):
+
+    - ``"loss"``: mean min((V - R)^2, value_clip), RLlib's ``vf_clip_param`` (the squared error of each sample is
+      clipped; a clipped sample gives no gradient);
+    - ``"delta"``: mean (V_old + clip(V - V_old, -value_clip, value_clip) - R)^2, Stable-Baselines3's
+      ``clip_range_vf`` (the prediction may move at most value_clip from the rollout's value).
+
+    Args: values: [M] V(s) now; old_values: [M] V(s) at collection; targets: [M] R = A + V_old; value_clip: [].
+    Returns: [] (no 1/2 factor; the caller's value coefficient weighs it).
+    """
+    if mode == "loss":
+        return jnp.mean(jnp.minimum((values - targets) ** 2, value_clip))
+    if mode == "delta":
+        moved = old_values + jnp.clip(values - old_values, -value_clip, value_clip)
+        return jnp.mean((moved - targets) ** 2)
+    raise ValueError(f"value clip mode {mode!r} is not one of: {', '.join(VALUE_CLIP_MODES)}")
+
+
+def approximate_kl(log_ratio: jax.Array) -> jax.Array:
+    """KL(pi_old || pi) estimated as mean((r - 1) - log r) over samples of pi_old (Schulman's k3, as SB3).
+
+    Args: log_ratio: [M] log pi(a|s) - log pi_old(a|s). Returns: [].
+    """
+    return jnp.mean(jnp.expm1(log_ratio) - log_ratio)

@@ -2,6 +2,8 @@
 
 The released code (`released_code.md` §5) initialises every layer, output layers included, with a standard-normal
 kernel whose incoming weight vector for each output unit is rescaled to unit L2 norm, and zero biases.
+PPO uses Stable-Baselines3's initialisation instead (``init_scheme="orthogonal"``): orthogonal kernels with gain
+sqrt(2) in the hidden layers and ``output_gain`` at the output (SB3: 0.01 for the policy mean, 1 for the value).
 """
 
 from collections.abc import Sequence
@@ -25,13 +27,19 @@ class MLP(nn.Module):
     hidden_sizes: Sequence[int]
     output_size: int
     activation: str = "tanh"
+    init_scheme: str = "normc"  # or "orthogonal"
+    output_gain: float = 1.0  # orthogonal init only
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         act = ACTIVATIONS[self.activation]
+        if self.init_scheme == "orthogonal":
+            hidden_init, output_init = nn.initializers.orthogonal(2**0.5), nn.initializers.orthogonal(self.output_gain)
+        else:
+            hidden_init = output_init = normc_init
         for size in self.hidden_sizes:
-            x = act(nn.Dense(size, kernel_init=normc_init)(x))
-        return nn.Dense(self.output_size, kernel_init=normc_init)(x)
+            x = act(nn.Dense(size, kernel_init=hidden_init)(x))
+        return nn.Dense(self.output_size, kernel_init=output_init)(x)
 
 
 class Critic(nn.Module):
@@ -39,7 +47,8 @@ class Critic(nn.Module):
 
     hidden_sizes: Sequence[int]
     activation: str = "tanh"
+    init_scheme: str = "normc"
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
-        return MLP(self.hidden_sizes, 1, self.activation)(obs)[..., 0]
+        return MLP(self.hidden_sizes, 1, self.activation, self.init_scheme)(obs)[..., 0]

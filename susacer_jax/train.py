@@ -1,4 +1,4 @@
-"""Train SusACER or ACER: ``python -m susacer_jax.train env=hopper algo=susacer num_envs=64 seed=0``.
+"""Train SusACER, ACER or PPO: ``python -m susacer_jax.train env=hopper algo=susacer num_envs=64 seed=0``.
 
 The host loop is short: it compiles one training chunk (``eval.interval`` environment steps as one ``lax.scan``)
 and one evaluator ahead of time, then alternates them, writing the run folder as it goes:
@@ -24,7 +24,7 @@ from omegaconf import DictConfig, OmegaConf
 
 import envs
 from susacer_jax import metrics as metrics_lib
-from susacer_jax.algos.acer import make_acer
+from susacer_jax.algos.acer import AcerConfig, make_acer
 from susacer_jax.config import ConfigError, plan_run
 from susacer_jax.evaluation import make_evaluator
 from susacer_jax.files import csv_text, write_atomic
@@ -93,6 +93,15 @@ class RunFolder:
         return summary
 
 
+def make_agent(env, algo_config):
+    """The agent for a planned static config (AcerConfig: SusACER/ACER, PpoConfig: PPO)."""
+    if isinstance(algo_config, AcerConfig):
+        return make_acer(env, algo_config)
+    from susacer_jax.algos.ppo import make_ppo
+
+    return make_ppo(env, algo_config)
+
+
 def resolved_config(cfg: DictConfig, backend: str) -> dict:
     """The config as it ran: interpolations resolved and the env backend made explicit."""
     resolved = OmegaConf.to_container(cfg, resolve=True)
@@ -107,7 +116,7 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
     env_cfg = cfg.env
     train_env = envs.make(env_cfg.name, env_cfg.backend, cfg.num_envs, env_cfg.episode_length)
     eval_env = envs.make(env_cfg.name, env_cfg.backend, cfg.eval.episodes, env_cfg.episode_length)
-    agent = make_acer(train_env, plan.algo)
+    agent = make_agent(train_env, plan.algo)
     folder = RunFolder(run_dir, resolved_config(cfg, train_env.backend))
 
     key = jax.random.PRNGKey(cfg.seed)
@@ -132,8 +141,9 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
         f"susacer_jax | devices {jax.devices()} | env {train_env.name} ({train_env.backend}, obs "
         f"{train_env.obs_size}, act {train_env.action_size}) | algo {cfg.algo.name} | num_envs {train_env.num_envs}"
         f" | {plan.env_steps} env steps | replay ratio {replay_ratio:g} updates/env step "
-        f"({plan.algo.updates_per_cycle} per {plan.algo.vector_steps_per_cycle} vector steps) | buffer "
-        f"{replay_bytes(state.replay) / 2**20:.1f} MiB | compile {compile_s:.1f} s | run dir {folder.path}"
+        f"({plan.algo.updates_per_cycle} per {plan.algo.vector_steps_per_cycle} vector steps) | "
+        + (f"buffer {replay_bytes(state.replay) / 2**20:.1f} MiB | " if hasattr(state, "replay") else "")
+        + f"compile {compile_s:.1f} s | run dir {folder.path}"
     )
 
     train_s = eval_s = 0.0
@@ -161,8 +171,9 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
             log(
                 f"step {step:>9d}/{plan.env_steps} | {steps_per_s:8.0f} steps/s | ETA {format_duration(eta)} | "
                 f"eval {last_eval['return_mean']:9.2f} ± {last_eval['return_std']:.2f} "
-                f"(len {last_eval['episode_length_mean']:.0f}) | E {metrics['expected_hold']:.2f} | "
-                f"updates {int(jax.device_get(state.updates))}"
+                f"(len {last_eval['episode_length_mean']:.0f}) | "
+                + (f"E {metrics['expected_hold']:.2f} | " if "expected_hold" in metrics else "")
+                + f"updates {int(jax.device_get(state.updates))}"
             )
 
     summary = folder.finish(

@@ -16,6 +16,7 @@ import optax
 
 from envs import EnvState, VecEnv
 from susacer_jax import losses, replay, sustain
+from susacer_jax.algos.common import all_finite, optimizer_step, track_episodes
 from susacer_jax.distributions import gaussian_log_prob
 from susacer_jax.networks import MLP, Critic
 
@@ -165,17 +166,17 @@ class Acer:
             log_prob=gaussian_log_prob(decision.action, mean, schedule.std),
             p=jnp.broadcast_to(schedule.p, result.reward.shape),
         )
-        episode_return = state.episode_return + result.reward
+        episode_return, finished_sum, finished = track_episodes(state.episode_return, result.reward, ended)
         info = {
-            "finished_return_sum": jnp.sum(jnp.where(ended, episode_return, 0.0)),
-            "finished_episodes": jnp.sum(ended),
+            "finished_return_sum": finished_sum,
+            "finished_episodes": finished,
             "new_action_fraction": jnp.mean(decision.new),
         }
         state = state._replace(
             replay=replay.add(state.replay, transition),
             env_state=env_state,
             sustain=sustain.advance(state.sustain, decision, ended),
-            episode_return=jnp.where(ended, 0.0, episode_return),
+            episode_return=episode_return,
             env_steps=state.env_steps + self.env.num_envs,
             key=key,
         )
@@ -216,10 +217,7 @@ class Acer:
         return state, metrics
 
     def _adam_step(self, params, opt_state, grads, learning_rate):
-        # The learning rate multiplies Adam's direction here (not inside optax) so that it can be a swept array.
-        direction, opt_state = self.optimizer.update(grads, opt_state, params)
-        params = jax.tree.map(lambda p, u: p - learning_rate * u, params, direction)
-        return params, opt_state
+        return optimizer_step(self.optimizer, params, opt_state, grads, learning_rate)
 
     # ---- the jitted chunk ----------------------------------------------------------------------------------
     def cycle(self, state: TrainState, _=None) -> tuple[TrainState, dict]:
@@ -260,12 +258,8 @@ class Acer:
             "new_action_fraction": new_fraction,
             "expected_hold": schedule.expected_hold,
             "p": schedule.p,
-            "params_finite": _all_finite((state.actor_params, state.critic_params)),
+            "params_finite": all_finite((state.actor_params, state.critic_params)),
         }
-
-
-def _all_finite(tree) -> jax.Array:
-    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)]))
 
 
 def acer_gradients(

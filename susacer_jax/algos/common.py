@@ -1,0 +1,38 @@
+"""Small pure pieces every algorithm's training chunk uses: episode-return bookkeeping, a finiteness check and
+a gradient step whose learning rate is a (swept) array."""
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import optax
+
+
+def track_episodes(
+    episode_return: jax.Array, reward: jax.Array, ended: jax.Array
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Add one vector step's reward to the running training returns and collect the episodes it ended.
+
+    Args: episode_return, reward: [num_envs]; ended: [num_envs] bool (terminated or truncated).
+    Returns: (running returns after the step [num_envs], sum of the finished returns [], finished episodes []).
+    """
+    episode_return = episode_return + reward
+    finished_sum = jnp.sum(jnp.where(ended, episode_return, 0.0))
+    return jnp.where(ended, 0.0, episode_return), finished_sum, jnp.sum(ended)
+
+
+def all_finite(tree: Any) -> jax.Array:
+    """[] bool: every leaf of ``tree`` is free of NaN and infinity."""
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)]))
+
+
+def optimizer_step(
+    optimizer: optax.GradientTransformation, params: Any, opt_state: Any, grads: Any, learning_rate: jax.Array
+) -> tuple[Any, Any]:
+    """params - learning_rate * direction, where ``optimizer`` (without a learning rate) gives the direction.
+
+    The learning rate multiplies the direction here, not inside optax, so that it can be a swept array.
+    """
+    direction, opt_state = optimizer.update(grads, opt_state, params)
+    params = jax.tree.map(lambda p, u: p - learning_rate * u, params, direction)
+    return params, opt_state
