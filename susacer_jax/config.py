@@ -1,16 +1,14 @@
-"""From a Hydra/OmegaConf config to the static AcerConfig and the swept Hyper, checking every field first.
+"""From a Hydra/OmegaConf config to an algorithm's static config and swept Hyper, checking every field first.
 
-Every check runs before any environment is built or anything compiles, and fails with one line that names the
-field and what is allowed (``ConfigError``).
+The generic parts (algo.name, num_envs, total_timesteps, seed, eval, rounding to whole cycles and chunks) live here;
+each algorithm's own fields are checked by its planner (``susacer_jax.algos.REGISTRY``), which uses the helpers
+below. Every check runs before any environment is built or anything compiles, and fails with one line that names
+the field and what is allowed (``ConfigError``).
 """
 
 import dataclasses
 import math
-from typing import Any
-
-from susacer_jax.algos.acer import AcerConfig, Hyper, make_hyper
-
-ALGOS = ("susacer", "acer")
+from typing import Any, NamedTuple
 
 
 class ConfigError(ValueError):
@@ -21,15 +19,17 @@ class ConfigError(ValueError):
 class RunPlan:
     """What the trainer derives from a config: the static shapes, the swept numbers and the loop's step counts."""
 
-    algo: AcerConfig
-    hyper: Hyper
+    algo_name: str  # its key in susacer_jax.algos.REGISTRY
+    algo: Any  # the algorithm's static config (has vector_steps_per_cycle and updates_per_cycle)
+    hyper: Any  # the algorithm's Hyper: float32 arrays a sweep varies
     steps_per_chunk: int  # environment steps between evaluations, a whole number of cycles
     cycles_per_chunk: int
     num_chunks: int
     env_steps: int  # total environment steps that will run (total_timesteps rounded up to whole chunks)
 
 
-def _get(cfg: Any, path: str) -> Any:
+def value_at(cfg: Any, path: str) -> Any:
+    """The config value at a dotted path; ConfigError if it is missing."""
     node = cfg
     for part in path.split("."):
         if part not in node:
@@ -38,8 +38,9 @@ def _get(cfg: Any, path: str) -> Any:
     return node
 
 
-def _number(cfg, path, *, integer=False, low=None, low_open=False, high=None) -> float:
-    value = _get(cfg, path)
+def number(cfg, path, *, integer=False, low=None, low_open=False, high=None) -> float:
+    """The number at ``path``, checked: an integer if asked, finite, >= low (> low if low_open), <= high."""
+    value = value_at(cfg, path)
     kind = "an integer" if integer else "a number"
     if isinstance(value, bool) or not isinstance(value, int | float) or (integer and float(value) != int(value)):
         raise ConfigError(f"{path}={value!r} must be {kind}")
@@ -52,7 +53,7 @@ def _number(cfg, path, *, integer=False, low=None, low_open=False, high=None) ->
     return int(value) if integer else float(value)
 
 
-def _cycle_shape(updates_per_step: float, num_envs: int) -> tuple[int, int]:
+def cycle_shape(updates_per_step: float, num_envs: int) -> tuple[int, int]:
     """(updates_per_cycle, vector_steps_per_cycle) for a replay ratio; one of them is 1."""
     per_vector_step = updates_per_step * num_envs
     if per_vector_step >= 1:
@@ -69,83 +70,90 @@ def _cycle_shape(updates_per_step: float, num_envs: int) -> tuple[int, int]:
     )
 
 
-def plan_run(cfg: Any) -> RunPlan:
-    """Check the config and derive the run's static config, swept numbers and step counts."""
-    algo_name = _get(cfg, "algo.name")
-    if algo_name not in ALGOS:
-        raise ConfigError(f"algo.name={algo_name!r} is not one of: {', '.join(ALGOS)}")
-    num_envs = _number(cfg, "num_envs", integer=True, low=1)
-    total_timesteps = _number(cfg, "total_timesteps", integer=True, low=1)
-    _number(cfg, "seed", integer=True, low=0)
-    eval_interval = _number(cfg, "eval.interval", integer=True, low=1)
-    _number(cfg, "eval.episodes", integer=True, low=1)
+class ReplayPlan(NamedTuple):
+    """The replay and update cadence of an off-policy algorithm (ACER, SAC), checked."""
 
-    n = _number(cfg, "algo.n", integer=True, low=1)
-    batch_size = _number(cfg, "algo.batch_size", integer=True, low=1)
-    buffer_size = _number(cfg, "algo.buffer_size", integer=True, low=1)
-    learning_starts = _number(cfg, "algo.learning_starts", integer=True, low=0)
-    updates_per_step = _number(cfg, "algo.updates_per_step", low=0, low_open=True)
-    hidden_sizes = tuple(_get(cfg, "algo.hidden_sizes"))
-    if not hidden_sizes or not all(isinstance(h, int) and h > 0 for h in hidden_sizes):
-        raise ConfigError(f"algo.hidden_sizes={list(hidden_sizes)} must be a non-empty list of positive integers")
-    activation = _get(cfg, "algo.activation")
-    from susacer_jax.networks import ACTIVATIONS
+    batch_size: int
+    capacity_per_env: int
+    learning_starts: int
+    updates_per_cycle: int
+    vector_steps_per_cycle: int
 
-    if activation not in ACTIVATIONS:
-        raise ConfigError(f"algo.activation={activation!r} is not one of: {', '.join(ACTIVATIONS)}")
 
+def plan_replay(cfg: Any, num_envs: int, window: int, window_field: str = "algo.n") -> ReplayPlan:
+    """Check algo.batch_size, buffer_size, learning_starts and updates_per_step for a replay sampled in windows of
+    ``window`` steps per environment (ACER: n; SAC: 1); ``window_field`` names the field that sets it."""
+    batch_size = number(cfg, "algo.batch_size", integer=True, low=1)
+    buffer_size = number(cfg, "algo.buffer_size", integer=True, low=1)
+    learning_starts = number(cfg, "algo.learning_starts", integer=True, low=0)
+    updates_per_step = number(cfg, "algo.updates_per_step", low=0, low_open=True)
     capacity_per_env = buffer_size // num_envs
     if capacity_per_env < 1:
         raise ConfigError(f"algo.buffer_size={buffer_size} must be at least num_envs={num_envs}")
-    if n > capacity_per_env:
+    if window > capacity_per_env:
         raise ConfigError(
-            f"algo.n={n} is larger than the per-environment capacity algo.buffer_size // num_envs = {capacity_per_env}"
+            f"{window_field}={window} is larger than the per-environment capacity algo.buffer_size // num_envs = "
+            f"{capacity_per_env}"
         )
-    updates_per_cycle, vector_steps_per_cycle = _cycle_shape(updates_per_step, num_envs)
+    updates_per_cycle, vector_steps_per_cycle = cycle_shape(updates_per_step, num_envs)
     steps_per_cycle = num_envs * vector_steps_per_cycle
     # Learning starts at the first cycle that ends with at least learning_starts steps stored.
     rows_at_start = min(max(math.ceil(learning_starts / steps_per_cycle), 1) * vector_steps_per_cycle,
                         capacity_per_env)
-    if rows_at_start < n:
+    if rows_at_start < window:
         raise ConfigError(
-            f"algo.learning_starts={learning_starts} must leave at least algo.n={n} steps per environment stored "
-            f"before learning (>= {n * num_envs} with num_envs={num_envs})"
+            f"algo.learning_starts={learning_starts} must leave at least {window_field}={window} steps per "
+            f"environment stored before learning (>= {window * num_envs} with num_envs={num_envs})"
         )
     if batch_size > rows_at_start * num_envs:
         raise ConfigError(
             f"algo.batch_size={batch_size} is larger than the {rows_at_start * num_envs} steps the buffer holds "
             f"when learning starts (raise algo.learning_starts or lower algo.batch_size)"
         )
+    return ReplayPlan(batch_size, capacity_per_env, learning_starts, updates_per_cycle, vector_steps_per_cycle)
 
-    e0 = _number(cfg, "algo.e0", low=1)
-    if algo_name == "acer" and e0 != 1:
-        raise ConfigError(f"algo.e0={e0} must be 1 for algo=acer (ACER chooses a new action every step)")
-    hyper = make_hyper(
-        e0=e0,
-        te=_number(cfg, "algo.te", low=0),
-        actor_lr=_number(cfg, "algo.actor_lr", low=0, low_open=True),
-        critic_lr=_number(cfg, "algo.critic_lr", low=0, low_open=True),
-        b=_number(cfg, "algo.b", low=0, low_open=True),
-        sigma0=_number(cfg, "algo.sigma0", low=0, low_open=True),
-        gamma=_number(cfg, "algo.gamma", low=0, low_open=True, high=1),
-        bound_penalty=_number(cfg, "algo.bound_penalty", low=0),
-    )
-    algo = AcerConfig(
-        n=n,
-        batch_size=batch_size,
-        hidden_sizes=hidden_sizes,
-        activation=activation,
-        capacity_per_env=capacity_per_env,
-        learning_starts=learning_starts,
-        updates_per_cycle=updates_per_cycle,
-        vector_steps_per_cycle=vector_steps_per_cycle,
-        adam_eps=_number(cfg, "algo.adam_eps", low=0, low_open=True),
-        scale_std=bool(_get(cfg, "algo.scale_std")),
-    )
+
+def plan_networks(cfg: Any) -> tuple[tuple[int, ...], str]:
+    """(hidden_sizes, activation) from algo.hidden_sizes and algo.activation, checked."""
+    from susacer_jax.networks import ACTIVATIONS
+
+    hidden_sizes = tuple(value_at(cfg, "algo.hidden_sizes"))
+    if not hidden_sizes or not all(isinstance(h, int) and h > 0 for h in hidden_sizes):
+        raise ConfigError(f"algo.hidden_sizes={list(hidden_sizes)} must be a non-empty list of positive integers")
+    activation = value_at(cfg, "algo.activation")
+    if activation not in ACTIVATIONS:
+        raise ConfigError(f"algo.activation={activation!r} is not one of: {', '.join(ACTIVATIONS)}")
+    return hidden_sizes, activation
+
+
+def plan_schedule(cfg: Any, plain: bool) -> tuple[float, float]:
+    """(E_0, T_E) of the sustain schedule; ``plain`` algorithms (acer, sac) choose a new action every step."""
+    e0 = number(cfg, "algo.e0", low=1)
+    te = number(cfg, "algo.te", low=0)
+    if plain and e0 != 1:
+        name = value_at(cfg, "algo.name")
+        raise ConfigError(f"algo.e0={e0} must be 1 for algo={name} (it chooses a new action every step)")
+    return e0, te
+
+
+def plan_run(cfg: Any) -> RunPlan:
+    """Check the config and derive the run's static config, swept numbers and step counts."""
+    # Imported here: the algorithm modules import this module's helpers.
+    from susacer_jax.algos import lookup
+
+    algorithm = lookup(value_at(cfg, "algo.name"))
+    num_envs = number(cfg, "num_envs", integer=True, low=1)
+    total_timesteps = number(cfg, "total_timesteps", integer=True, low=1)
+    number(cfg, "seed", integer=True, low=0)
+    eval_interval = number(cfg, "eval.interval", integer=True, low=1)
+    number(cfg, "eval.episodes", integer=True, low=1)
+    algo, hyper = algorithm.plan(cfg, num_envs)
+    steps_per_cycle = num_envs * algo.vector_steps_per_cycle
     cycles_per_chunk = math.ceil(eval_interval / steps_per_cycle)
     steps_per_chunk = cycles_per_chunk * steps_per_cycle
     num_chunks = math.ceil(total_timesteps / steps_per_chunk)
     return RunPlan(
+        algo_name=algorithm.name,
         algo=algo,
         hyper=hyper,
         steps_per_chunk=steps_per_chunk,

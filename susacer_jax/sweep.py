@@ -2,10 +2,11 @@
 
     python -m susacer_jax.train -m env=hopper algo.e0=2,4,8 algo.te=3e4,1e5,3e5 seed=0,1,2 hydra/launcher=vectorized
 
-The numbers a sweep varies (:data:`SWEPT_KEYS`: the seed and the fields of ``Hyper``) are arrays in the train
-state, so ``jax.vmap`` over a leading sweep axis of ``TrainState`` runs many points as one program. Points whose
-other settings (shapes, env, budget, ...: everything else in the config) are equal form one *program*; points
-that differ there run as separate programs, one after another, and the log says which keys split them.
+The numbers a sweep varies (:func:`susacer_jax.algos.swept_keys`: the seed and the fields of the algorithm's
+``Hyper``) are arrays in the train state, so ``jax.vmap`` over a leading sweep axis of the train state runs many
+points as one program. Points whose other settings (algorithm, shapes, env, budget, ...: everything else in the
+config) are equal form one *program*; points that differ there run as separate programs, one after another, and
+the log says which keys split them.
 
 A program's points run in *pieces* of at most ``max_parallel`` points (``sweep.max_parallel``: every point holds its
 own replay buffer, so this bounds memory; None = all at once, or as many as keep one piece's train states within
@@ -39,34 +40,21 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from omegaconf import DictConfig, OmegaConf
 
 import envs
-from susacer_jax.algos.acer import TrainState, make_acer
+from susacer_jax.algos import lookup, swept_keys
 from susacer_jax.config import ConfigError, RunPlan, plan_run
 from susacer_jax.evaluation import make_evaluator
 from susacer_jax.files import csv_text, write_atomic
 from susacer_jax.replay import ReplayState, replay_bytes
 from susacer_jax.train import RunFolder, TrainingDiverged, check_finite, format_duration, resolved_config, train
 
-# Config keys that may differ inside one compiled program (the seed and the fields of acer.Hyper).
-SWEPT_KEYS = (
-    "seed",
-    "algo.e0",
-    "algo.te",
-    "algo.actor_lr",
-    "algo.critic_lr",
-    "algo.b",
-    "algo.sigma0",
-    "algo.gamma",
-    "algo.bound_penalty",
-)
 # Config nodes that configure the sweep itself, not a run: ignored when grouping points into programs.
 SWEEP_NODES = ("sweep", "hydra")
 
 SUMMARY_NAME = "sweep_summary"
-SUMMARY_COLUMNS = (
-    "point",
-    "program",
-    "overrides",
-    *SWEPT_KEYS,
+# sweep_summary columns: these, then the swept keys of the sweep's algorithms (seed, algo.<Hyper field>), then the
+# outcome columns.
+SUMMARY_HEAD = ("point", "program", "algo", "overrides")
+SUMMARY_TAIL = (
     "status",
     "final_return",
     "aulc",
@@ -109,9 +97,19 @@ def flat_config(cfg: DictConfig) -> dict[str, Any]:
     return _flatten(container)
 
 
+def point_swept_keys(flat: dict[str, Any]) -> tuple[str, ...]:
+    """The keys that may vary inside this point's program: the seed and its algorithm's Hyper fields."""
+    return swept_keys(flat["algo.name"])
+
+
 def static_key(flat: dict[str, Any]) -> str:
-    """What fixes a point's compiled program: every config value except :data:`SWEPT_KEYS`."""
-    return json.dumps({k: v for k, v in flat.items() if k not in SWEPT_KEYS}, sort_keys=True, default=str)
+    """What fixes a point's compiled program: every config value except its algorithm's swept keys."""
+    swept = point_swept_keys(flat)
+    return json.dumps({k: v for k, v in flat.items() if k not in swept}, sort_keys=True, default=str)
+
+
+def _ordered_union(groups) -> tuple[str, ...]:
+    return tuple(dict.fromkeys(k for group in groups for k in group))
 
 
 def _format_value(value: Any) -> str:
@@ -177,7 +175,8 @@ def plan_sweep(cfgs: Sequence[DictConfig], overrides: Sequence[Sequence[str]] | 
 def static_differences(cfgs: Sequence[DictConfig], programs: Sequence[Program]) -> list[str]:
     """The non-swept config keys whose values differ between programs (why they are separate)."""
     flats = [flat_config(cfgs[p.points[0]]) for p in programs]
-    keys = sorted({k for flat in flats for k in flat if k not in SWEPT_KEYS})
+    swept = set(_ordered_union(point_swept_keys(flat) for flat in flats))
+    keys = sorted({k for flat in flats for k in flat if k not in swept})
     return [k for k in keys if len({_format_value(flat.get(k)) for flat in flats}) > 1]
 
 
@@ -191,21 +190,22 @@ def piece_layout(num_points: int, max_parallel: int | None, num_devices: int) ->
     return pieces, math.ceil(size / devices) * devices, devices
 
 
-def _state_layout(batched: Any, shared: Any) -> TrainState:
-    """A TrainState-shaped prefix tree: ``shared`` for the counters that are equal at every point of a program
-    (environment steps, updates, the replay buffer's cursor and size), ``batched`` elsewhere."""
-    replay_layout = ReplayState(data=batched, cursor=shared, size=shared)
-    return TrainState(*[batched] * len(TrainState._fields))._replace(
-        env_steps=shared, updates=shared, replay=replay_layout)
+def _state_layout(state_type: type, batched: Any, shared: Any):
+    """A prefix tree shaped like the algorithm's train state (a NamedTuple): ``shared`` for the counters that are
+    equal at every point of a program (environment steps, updates and, if it has a replay buffer, the buffer's
+    cursor and size), ``batched`` elsewhere."""
+    layout = state_type(*[batched] * len(state_type._fields))._replace(env_steps=shared, updates=shared)
+    if "replay" in state_type._fields:
+        layout = layout._replace(replay=ReplayState(data=batched, cursor=shared, size=shared))
+    return layout
 
 
-def _unbatch_counters(state: TrainState) -> TrainState:
+def _unbatch_counters(state):
     """The batched state with the shared counters (see :func:`_state_layout`) taken from the first point."""
-    return state._replace(
-        env_steps=state.env_steps[0],
-        updates=state.updates[0],
-        replay=state.replay._replace(cursor=state.replay.cursor[0], size=state.replay.size[0]),
-    )
+    state = state._replace(env_steps=state.env_steps[0], updates=state.updates[0])
+    if "replay" in type(state)._fields:
+        state = state._replace(replay=state.replay._replace(cursor=state.replay.cursor[0], size=state.replay.size[0]))
+    return state
 
 
 MEMORY_FRACTION = 0.5  # of the devices' memory that one piece's train states may take when max_parallel is None
@@ -261,9 +261,11 @@ def run_sweep(
     rows: list[dict[str, Any] | None] = [None] * len(cfgs)
     summaries: list[dict[str, Any] | None] = [None] * len(cfgs)
 
+    swept_columns = _ordered_union(point_swept_keys(flat) for flat in flats)
     if len(programs) > 1:
         log(f"sweep | {len(cfgs)} points as {len(programs)} separate programs, one after another: they differ in "
-            f"{', '.join(static_differences(cfgs, programs))} (not vectorisable; only {', '.join(SWEPT_KEYS)} are)")
+            f"{', '.join(static_differences(cfgs, programs))} (not vectorisable; only {', '.join(swept_columns)} "
+            f"are)")
     else:
         log(f"sweep | {len(cfgs)} points as one vectorised program")
 
@@ -272,8 +274,9 @@ def run_sweep(
         rows[point] = {
             "point": point,
             "program": program.index,
+            "algo": flats[point]["algo.name"],
             "overrides": " ".join(overrides[point]),
-            **{k: flats[point].get(k) for k in SWEPT_KEYS},
+            **{k: flats[point].get(k) for k in swept_columns},
             "status": summary.get("status", "completed"),
             "final_return": summary.get("final_return"),
             "aulc": summary.get("aulc"),
@@ -314,7 +317,9 @@ def _write_summary(folder: Path, rows: list[dict], wall_s: float) -> None:
     except (OSError, ValueError, KeyError, TypeError):
         earlier = []
     rows = [r for r in earlier if isinstance(r, dict) and r.get("run_dir") not in ours] + rows
-    write_atomic(folder / f"{SUMMARY_NAME}.csv", csv_text(SUMMARY_COLUMNS, rows))
+    fixed = set(SUMMARY_HEAD + SUMMARY_TAIL)
+    swept = _ordered_union([k for k in row if k not in fixed] for row in rows)
+    write_atomic(folder / f"{SUMMARY_NAME}.csv", csv_text(SUMMARY_HEAD + swept + SUMMARY_TAIL, rows))
     write_atomic(folder / f"{SUMMARY_NAME}.json", json.dumps({"wall_s": wall_s, "points": rows}, indent=2) + "\n")
 
 
@@ -328,7 +333,7 @@ class _ProgramRunner:
         name, backend, num_envs, episode_length = program.env
         self.train_env = envs.make(name, backend, num_envs, episode_length)
         eval_env = envs.make(name, backend, program.eval_episodes, episode_length)
-        agent = make_acer(self.train_env, plan.algo)
+        agent = lookup(plan.algo_name).make(self.train_env, plan.algo)
         evaluate_one = make_evaluator(eval_env, agent.mean_action)
 
         all_devices = jax.devices()
@@ -348,8 +353,9 @@ class _ProgramRunner:
         # "learning has started" test stays a real lax.cond (a batched predicate turns it into a select that runs
         # the updates at every cycle, also before learning starts) and the replay write at the shared cursor stays
         # an in-place dynamic-update-slice (a batched cursor turns it into a scatter).
-        axes = _state_layout(0, None)
-        state_sharding = _state_layout(self.sharded, NamedSharding(mesh, PartitionSpec()))
+        state_type = type(state_shape)
+        axes = _state_layout(state_type, 0, None)
+        state_sharding = _state_layout(state_type, self.sharded, NamedSharding(mesh, PartitionSpec()))
 
         def init(keys, hyper):
             TRACE_COUNTS["init"] += 1

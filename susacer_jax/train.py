@@ -1,4 +1,4 @@
-"""Train SusACER or ACER: ``python -m susacer_jax.train env=hopper algo=susacer num_envs=64 seed=0``.
+"""Train any registered algorithm: ``python -m susacer_jax.train env=hopper algo=susacer num_envs=64 seed=0``.
 
 The host loop is short: it compiles one training chunk (``eval.interval`` environment steps as one ``lax.scan``)
 and one evaluator ahead of time, then alternates them, writing the run folder as it goes:
@@ -24,7 +24,7 @@ from omegaconf import DictConfig, OmegaConf
 
 import envs
 from susacer_jax import metrics as metrics_lib
-from susacer_jax.algos.acer import make_acer
+from susacer_jax.algos import lookup
 from susacer_jax.config import ConfigError, plan_run
 from susacer_jax.evaluation import make_evaluator
 from susacer_jax.files import csv_text, write_atomic
@@ -72,7 +72,7 @@ class RunFolder:
         return row
 
     def add_metrics(self, step: int, metrics: dict[str, float], **timing: float) -> dict:
-        """Record one chunk's training metrics (the dict that ``Acer.train_chunk`` returns) and rewrite metrics.csv."""
+        """Record one chunk's training metrics (the dict the agent's ``train_chunk`` returns); rewrite metrics.csv."""
         metrics = dict(metrics)
         episodes = metrics.pop("finished_episodes")
         return_sum = metrics.pop("finished_return_sum")
@@ -107,7 +107,7 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
     env_cfg = cfg.env
     train_env = envs.make(env_cfg.name, env_cfg.backend, cfg.num_envs, env_cfg.episode_length)
     eval_env = envs.make(env_cfg.name, env_cfg.backend, cfg.eval.episodes, env_cfg.episode_length)
-    agent = make_acer(train_env, plan.algo)
+    agent = lookup(plan.algo_name).make(train_env, plan.algo)
     folder = RunFolder(run_dir, resolved_config(cfg, train_env.backend))
 
     key = jax.random.PRNGKey(cfg.seed)
@@ -161,8 +161,9 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
             log(
                 f"step {step:>9d}/{plan.env_steps} | {steps_per_s:8.0f} steps/s | ETA {format_duration(eta)} | "
                 f"eval {last_eval['return_mean']:9.2f} ± {last_eval['return_std']:.2f} "
-                f"(len {last_eval['episode_length_mean']:.0f}) | E {metrics['expected_hold']:.2f} | "
-                f"updates {int(jax.device_get(state.updates))}"
+                f"(len {last_eval['episode_length_mean']:.0f}) | "
+                + (f"E {metrics['expected_hold']:.2f} | " if "expected_hold" in metrics else "")
+                + f"updates {int(jax.device_get(state.updates))}"
             )
 
     summary = folder.finish(

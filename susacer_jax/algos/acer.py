@@ -16,6 +16,7 @@ import optax
 
 from envs import EnvState, VecEnv
 from susacer_jax import losses, replay, sustain
+from susacer_jax.config import number, plan_networks, plan_replay, plan_schedule, value_at
 from susacer_jax.distributions import gaussian_log_prob
 from susacer_jax.networks import MLP, Critic
 
@@ -339,3 +340,30 @@ def make_acer(env: VecEnv, config: AcerConfig) -> Acer:
         critic=Critic(config.hidden_sizes, config.activation),
         optimizer=optax.scale_by_adam(b1=0.9, b2=0.999, eps=config.adam_eps),
     )
+
+
+def plan_acer(cfg: Any, num_envs: int) -> tuple[AcerConfig, Hyper]:
+    """The static AcerConfig and the swept Hyper of algo=susacer / algo=acer, every field checked (ConfigError)."""
+    n = number(cfg, "algo.n", integer=True, low=1)
+    replay_plan = plan_replay(cfg, num_envs, window=n)
+    hidden_sizes, activation = plan_networks(cfg)
+    e0, te = plan_schedule(cfg, plain=value_at(cfg, "algo.name") == "acer")
+    hyper = make_hyper(
+        e0=e0,
+        te=te,
+        actor_lr=number(cfg, "algo.actor_lr", low=0, low_open=True),
+        critic_lr=number(cfg, "algo.critic_lr", low=0, low_open=True),
+        b=number(cfg, "algo.b", low=0, low_open=True),
+        sigma0=number(cfg, "algo.sigma0", low=0, low_open=True),
+        gamma=number(cfg, "algo.gamma", low=0, low_open=True, high=1),
+        bound_penalty=number(cfg, "algo.bound_penalty", low=0),
+    )
+    config = AcerConfig(
+        n=n,
+        hidden_sizes=hidden_sizes,
+        activation=activation,
+        **replay_plan._asdict(),
+        adam_eps=number(cfg, "algo.adam_eps", low=0, low_open=True),
+        scale_std=bool(value_at(cfg, "algo.scale_std")),
+    )
+    return config, hyper
