@@ -9,7 +9,7 @@ of episode ends, while SusACER needs starts drawn uniformly over *agent steps* (
 the end of their episode (DESIGN §1). Both are a few lines here on top of a plain ring buffer.
 """
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -71,6 +71,12 @@ def init_replay(capacity_per_env: int, example: Transition) -> ReplayState:
 def replay_bytes(replay: ReplayState) -> int:
     """Memory held by the stored arrays."""
     return sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(replay.data))
+
+
+def buffer_note(state: Any, per: str = "") -> str:
+    """``"buffer 12.3 MiB{per} | "`` for a train state with a replay buffer, "" for one without (PPO)."""
+    replay = getattr(state, "replay", None)
+    return "" if replay is None else f"buffer {replay_bytes(replay) / 2**20:.1f} MiB{per} | "
 
 
 def add(replay: ReplayState, step: Transition) -> ReplayState:

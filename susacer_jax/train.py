@@ -1,4 +1,4 @@
-"""Train SusACER, ACER or PPO: ``python -m susacer_jax.train env=hopper algo=susacer num_envs=64 seed=0``.
+"""Train any registered algorithm: ``python -m susacer_jax.train env=hopper algo=susacer num_envs=64 seed=0``.
 
 The host loop is short: it compiles one training chunk (``eval.interval`` environment steps as one ``lax.scan``)
 and one evaluator ahead of time, then alternates them, writing the run folder as it goes:
@@ -24,11 +24,11 @@ from omegaconf import DictConfig, OmegaConf
 
 import envs
 from susacer_jax import metrics as metrics_lib
-from susacer_jax.algos.acer import AcerConfig, make_acer
+from susacer_jax.algos import lookup
 from susacer_jax.config import ConfigError, plan_run
 from susacer_jax.evaluation import make_evaluator
 from susacer_jax.files import csv_text, write_atomic
-from susacer_jax.replay import replay_bytes
+from susacer_jax.replay import buffer_note
 
 # How many times each jitted function was traced in this process (tests assert one compilation per run).
 TRACE_COUNTS: Counter = Counter()
@@ -72,7 +72,7 @@ class RunFolder:
         return row
 
     def add_metrics(self, step: int, metrics: dict[str, float], **timing: float) -> dict:
-        """Record one chunk's training metrics (the dict that ``Acer.train_chunk`` returns) and rewrite metrics.csv."""
+        """Record one chunk's training metrics (the dict the agent's ``train_chunk`` returns); rewrite metrics.csv."""
         metrics = dict(metrics)
         episodes = metrics.pop("finished_episodes")
         return_sum = metrics.pop("finished_return_sum")
@@ -93,15 +93,6 @@ class RunFolder:
         return summary
 
 
-def make_agent(env, algo_config):
-    """The agent for a planned static config (AcerConfig: SusACER/ACER, PpoConfig: PPO)."""
-    if isinstance(algo_config, AcerConfig):
-        return make_acer(env, algo_config)
-    from susacer_jax.algos.ppo import make_ppo
-
-    return make_ppo(env, algo_config)
-
-
 def resolved_config(cfg: DictConfig, backend: str) -> dict:
     """The config as it ran: interpolations resolved and the env backend made explicit."""
     resolved = OmegaConf.to_container(cfg, resolve=True)
@@ -116,7 +107,7 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
     env_cfg = cfg.env
     train_env = envs.make(env_cfg.name, env_cfg.backend, cfg.num_envs, env_cfg.episode_length)
     eval_env = envs.make(env_cfg.name, env_cfg.backend, cfg.eval.episodes, env_cfg.episode_length)
-    agent = make_agent(train_env, plan.algo)
+    agent = lookup(plan.algo_name).make(train_env, plan.algo)
     folder = RunFolder(run_dir, resolved_config(cfg, train_env.backend))
 
     key = jax.random.PRNGKey(cfg.seed)
@@ -142,7 +133,7 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
         f"{train_env.obs_size}, act {train_env.action_size}) | algo {cfg.algo.name} | num_envs {train_env.num_envs}"
         f" | {plan.env_steps} env steps | replay ratio {replay_ratio:g} updates/env step "
         f"({plan.algo.updates_per_cycle} per {plan.algo.vector_steps_per_cycle} vector steps) | "
-        + (f"buffer {replay_bytes(state.replay) / 2**20:.1f} MiB | " if hasattr(state, "replay") else "")
+        + buffer_note(state)
         + f"compile {compile_s:.1f} s | run dir {folder.path}"
     )
 

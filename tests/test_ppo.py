@@ -335,10 +335,13 @@ def test_paper_experiment_sets_the_papers_ppo_settings(env_name):
 # end to end
 # ---------------------------------------------------------------------------------------------------------------
 
+# Every option on; the sweep test below uses the same static settings, so its single run reuses this compilation.
+TINY_FULL = [*PPO_TINY, "algo.normalize_obs=true", "algo.value_clip=10"]
+
+
 
 def test_tiny_ppo_run_writes_the_run_folder(tmp_path):
-    summary = train(compose_config(*PPO_TINY, "algo.normalize_obs=true", "algo.target_kl=0.01",
-                                   "algo.value_clip=10"), tmp_path, log=lambda *_: None)
+    summary = train(compose_config(*TINY_FULL, "algo.target_kl=0.01"), tmp_path, log=lambda *_: None)
     assert summary["env_steps"] == 256 and summary["updates"] == 8 * 8  # 8 rollouts x 2 epochs x 4 minibatches
     with open(tmp_path / "evaluations.csv") as f:
         assert [int(row["step"]) for row in csv.DictReader(f)] == [0, 64, 128, 192, 256]
@@ -370,3 +373,24 @@ def test_ppo_learns_inverted_pendulum(tmp_path):
         returns = [float(row["return_mean"]) for row in csv.DictReader(f)]
     assert returns[0] < 200
     assert max(returns[-3:]) >= 500, returns
+
+
+def test_ppo_sweep_point_equals_the_single_run(tmp_path):
+    # Two points differing in swept numbers (seed, lr, clip, target_kl) as one vmapped program; the second equals
+    # its single run up to vmap's float rounding (tests/test_sweep.py explains the tolerance). The KL stop is on,
+    # so its per-point masking runs under vmap.
+    from test_sweep import assert_same_run
+
+    from susacer_jax import sweep
+
+    points = [["seed=0", "algo.lr=3e-4", "algo.clip=0.2", "algo.target_kl=0.01"],
+              ["seed=1", "algo.lr=1e-3", "algo.clip=0.1", "algo.target_kl=0.02"]]
+    configs = [compose_config(*TINY_FULL, *p) for p in points]
+    train(configs[1], tmp_path / "single", log=lambda *_: None)
+    dirs = [tmp_path / "grid" / str(i) for i in range(len(points))]
+    logs = []
+    sweep.run_sweep(configs, dirs, None, log=logs.append)
+    assert logs[0] == "sweep | 2 points as one vectorised program"
+    assert_same_run(dirs[1], tmp_path / "single")
+    with pytest.raises(AssertionError):
+        assert_same_run(dirs[0], dirs[1])

@@ -43,6 +43,7 @@ import optax
 from envs import EnvState, VecEnv
 from susacer_jax import losses, normalization
 from susacer_jax.algos.common import all_finite, optimizer_step, track_episodes
+from susacer_jax.config import ConfigError, number, plan_networks, value_at
 from susacer_jax.distributions import gaussian_entropy, gaussian_log_prob
 from susacer_jax.networks import MLP, Critic
 
@@ -342,10 +343,8 @@ def make_ppo(env: VecEnv, config: PpoConfig) -> Ppo:
 
 def plan_ppo(cfg: Any, num_envs: int) -> tuple[PpoConfig, Hyper]:
     """Check the ``algo`` fields of a PPO config; one-line ConfigError naming the field. Builds nothing."""
-    from susacer_jax.config import ConfigError, check_network, get_field, number
-
     def optional_clip(path: str, **bounds) -> float:
-        return math.inf if get_field(cfg, path) is None else number(cfg, path, **bounds)
+        return math.inf if value_at(cfg, path) is None else number(cfg, path, **bounds)
 
     horizon = number(cfg, "algo.horizon", integer=True, low=1)
     minibatch_size = number(cfg, "algo.minibatch_size", integer=True, low=1)
@@ -355,11 +354,11 @@ def plan_ppo(cfg: Any, num_envs: int) -> tuple[PpoConfig, Hyper]:
             f"algo.minibatch_size={minibatch_size} must divide the rollout's num_envs * algo.horizon = "
             f"{num_envs} * {horizon} = {rollout_steps} environment steps"
         )
-    hidden_sizes, activation = check_network(cfg)
-    mode = get_field(cfg, "algo.value_clip_mode")
+    hidden_sizes, activation = plan_networks(cfg)
+    mode = value_at(cfg, "algo.value_clip_mode")
     if mode not in losses.VALUE_CLIP_MODES:
         raise ConfigError(f"algo.value_clip_mode={mode!r} is not one of: {', '.join(losses.VALUE_CLIP_MODES)}")
-    normalize_obs = get_field(cfg, "algo.normalize_obs")
+    normalize_obs = value_at(cfg, "algo.normalize_obs")
     if not isinstance(normalize_obs, bool):
         raise ConfigError(f"algo.normalize_obs={normalize_obs!r} must be true or false")
     config = PpoConfig(
