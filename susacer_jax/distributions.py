@@ -1,4 +1,4 @@
-"""Diagonal Gaussian log-density, the only distribution SusACER needs (its std is fixed, not learnt)."""
+"""Distributions: the diagonal Gaussian of SusACER (fixed std) and the tanh-squashed Gaussian of SAC."""
 
 import math
 
@@ -17,3 +17,21 @@ def gaussian_log_prob(action: jax.Array, mean: jax.Array, std: jax.Array) -> jax
     z = (action - mean) / std
     log_std = jnp.broadcast_to(jnp.log(std), action.shape)
     return jnp.sum(-0.5 * z**2 - log_std - 0.5 * math.log(2 * math.pi), axis=-1)
+
+
+def tanh_log_det_jacobian(pre_tanh: jax.Array) -> jax.Array:
+    """sum_k log(1 - tanh(u_k)^2) over the last axis, as 2 (log 2 - u - softplus(-2u)): exact, and finite where
+    tanh(u) rounds to +-1."""
+    return jnp.sum(2.0 * (math.log(2.0) - pre_tanh - jax.nn.softplus(-2.0 * pre_tanh)), axis=-1)
+
+
+def tanh_gaussian_sample(key: jax.Array, mean: jax.Array, log_std: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """A reparameterised draw a = tanh(mean + std * eps) and its log-density
+    log N(u; mean, std^2 I) - sum_k log(1 - tanh(u_k)^2) (change of variables through tanh).
+
+    Args: mean, log_std: [..., action_dim]. Returns: (action [..., action_dim] in (-1, 1), log_prob [...]).
+    """
+    std = jnp.exp(log_std)
+    pre_tanh = mean + std * jax.random.normal(key, mean.shape)
+    log_prob = gaussian_log_prob(pre_tanh, mean, std) - tanh_log_det_jacobian(pre_tanh)
+    return jnp.tanh(pre_tanh), log_prob

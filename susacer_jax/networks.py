@@ -4,7 +4,7 @@ The released code (`released_code.md` §5) initialises every layer, output layer
 kernel whose incoming weight vector for each output unit is rescaled to unit L2 norm, and zero biases.
 """
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import flax.linen as nn
 import jax
@@ -25,13 +25,14 @@ class MLP(nn.Module):
     hidden_sizes: Sequence[int]
     output_size: int
     activation: str = "tanh"
+    kernel_init: Callable = normc_init
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         act = ACTIVATIONS[self.activation]
         for size in self.hidden_sizes:
-            x = act(nn.Dense(size, kernel_init=normc_init)(x))
-        return nn.Dense(self.output_size, kernel_init=normc_init)(x)
+            x = act(nn.Dense(size, kernel_init=self.kernel_init)(x))
+        return nn.Dense(self.output_size, kernel_init=self.kernel_init)(x)
 
 
 class Critic(nn.Module):
@@ -43,3 +44,35 @@ class Critic(nn.Module):
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
         return MLP(self.hidden_sizes, 1, self.activation)(obs)[..., 0]
+
+
+# SAC's networks use Flax's LeCun-uniform kernels and zero biases (as Brax's SAC networks do), not normc.
+LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0  # std in [0.0067, 7.4]: bounded log-densities in float32
+
+
+class GaussianActor(nn.Module):
+    """SAC's actor: obs [..., obs_dim] -> (mean [..., action_size], log_std [..., action_size]) of the Gaussian
+    before the tanh squashing; log_std is clipped to [LOG_STD_MIN, LOG_STD_MAX]."""
+
+    hidden_sizes: Sequence[int]
+    action_size: int
+    activation: str = "relu"
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+        out = MLP(self.hidden_sizes, 2 * self.action_size, self.activation, nn.initializers.lecun_uniform())(obs)
+        mean, log_std = jnp.split(out, 2, axis=-1)
+        return mean, jnp.clip(log_std, LOG_STD_MIN, LOG_STD_MAX)
+
+
+class TwinQ(nn.Module):
+    """SAC's twin critics: (obs [..., obs_dim], action [..., action_dim]) -> Q [..., 2], two independent MLPs."""
+
+    hidden_sizes: Sequence[int]
+    activation: str = "relu"
+
+    @nn.compact
+    def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
+        x = jnp.concatenate([obs, action], axis=-1)
+        heads = [MLP(self.hidden_sizes, 1, self.activation, nn.initializers.lecun_uniform())(x) for _ in range(2)]
+        return jnp.concatenate(heads, axis=-1)

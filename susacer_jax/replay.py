@@ -4,6 +4,9 @@ Layout: every stored field has shape ``[capacity_per_env, num_envs, ...]``; one 
 write cursor, in place (``dynamic_update_index_in_dim``), so an insert costs the size of a row, never of the buffer.
 All environments are written together, so one cursor and one size serve every column.
 
+Two samplers: :func:`sample` (SusACER) draws n-step trajectories starting at agent steps; :func:`sample_transitions`
+(SAC) draws single transitions uniformly over all stored steps. Both draw positions with :func:`draw_positions`.
+
 Why not flashbax: its trajectory buffer samples start positions uniformly over *all* stored steps and knows nothing
 of episode ends, while SusACER needs starts drawn uniformly over *agent steps* (``new = 1``) and trajectories cut at
 the end of their episode (DESIGN §1). Both are a few lines here on top of a plain ring buffer.
@@ -88,8 +91,9 @@ def add(replay: ReplayState, step: Transition) -> ReplayState:
     )
 
 
-def sample_starts(replay: ReplayState, key: jax.Array, batch_size: int, n: int) -> tuple[jax.Array, jax.Array]:
-    """Draw trajectory starts uniformly over stored agent steps whose whole n-step window is stored.
+def draw_positions(replay: ReplayState, key: jax.Array, batch_size: int, n: int) -> tuple[jax.Array, jax.Array]:
+    """Positions drawn uniformly over the stored steps whose whole n-step window is stored (n = 1: every stored
+    step), each (row, env) equally likely.
 
     A start at logical offset o (0 = oldest stored row) is valid when o <= size - n, so the window o .. o+n-1 never
     reaches past the newest row, i.e. never crosses the write cursor. Requires size >= n.
@@ -99,12 +103,18 @@ def sample_starts(replay: ReplayState, key: jax.Array, batch_size: int, n: int) 
     capacity, num_envs = replay.data.new.shape
     num_offsets = replay.size - n + 1
     oldest = (replay.cursor - replay.size) % capacity
+    offset_key, env_key = jax.random.split(key)
+    offset = jax.random.randint(offset_key, (batch_size,), 0, jnp.maximum(num_offsets, 1))
+    env = jax.random.randint(env_key, (batch_size,), 0, num_envs)
+    return (oldest + offset) % capacity, env
 
-    def draw(draw_key):
-        offset_key, env_key = jax.random.split(draw_key)
-        offset = jax.random.randint(offset_key, (batch_size,), 0, jnp.maximum(num_offsets, 1))
-        env = jax.random.randint(env_key, (batch_size,), 0, num_envs)
-        return (oldest + offset) % capacity, env
+
+def sample_starts(replay: ReplayState, key: jax.Array, batch_size: int, n: int) -> tuple[jax.Array, jax.Array]:
+    """Draw trajectory starts uniformly over stored agent steps whose whole n-step window is stored: uniform draws
+    (:func:`draw_positions`) kept if they are agent steps (``new``), redrawn otherwise. Requires size >= n.
+
+    Returns: (row [batch], env [batch]) int32 indices into the buffer.
+    """
 
     def not_done(carry):
         _, _, _, accepted, rounds = carry
@@ -113,13 +123,13 @@ def sample_starts(replay: ReplayState, key: jax.Array, batch_size: int, n: int) 
     def redraw(carry):
         round_key, row, env, accepted, rounds = carry
         round_key, draw_key = jax.random.split(round_key)
-        new_row, new_env = draw(draw_key)
+        new_row, new_env = draw_positions(replay, draw_key, batch_size, n)
         row = jnp.where(accepted, row, new_row)
         env = jnp.where(accepted, env, new_env)
         return round_key, row, env, replay.data.new[row, env], rounds + 1
 
     key, first_key = jax.random.split(key)
-    row, env = draw(first_key)
+    row, env = draw_positions(replay, first_key, batch_size, n)
     carry = (key, row, env, replay.data.new[row, env], jnp.zeros((), jnp.int32))
     _, row, env, _, _ = jax.lax.while_loop(not_done, redraw, carry)
     return row, env
@@ -149,3 +159,10 @@ def sample(replay: ReplayState, key: jax.Array, batch_size: int, n: int) -> Traj
     """A minibatch of ``batch_size`` trajectories of up to n steps starting at uniformly drawn agent steps."""
     row, env = sample_starts(replay, key, batch_size, n)
     return gather(replay, row, env, n)
+
+
+def sample_transitions(replay: ReplayState, key: jax.Array, batch_size: int) -> Transition:
+    """A minibatch of ``batch_size`` single transitions drawn uniformly (with replacement) over all stored steps,
+    as SAC samples: Transition leaves [batch, ...]. Requires size >= 1."""
+    row, env = draw_positions(replay, key, batch_size, 1)
+    return jax.tree.map(lambda buf: buf[row, env], replay.data)

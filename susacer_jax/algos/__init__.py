@@ -18,7 +18,7 @@ To add an algorithm: write its module under ``susacer_jax/algos/`` and add one `
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
-from susacer_jax.algos import acer
+from susacer_jax.algos import acer, sac
 from susacer_jax.config import ConfigError
 
 
@@ -50,3 +50,5 @@ def swept_keys(name: str) -> tuple[str, ...]:
 
 register("susacer", acer.plan_acer, acer.make_acer, acer.Hyper)
 register("acer", acer.plan_acer, acer.make_acer, acer.Hyper)
+register("sussac", sac.plan_sac, sac.make_sac, sac.Hyper)
+register("sac", sac.plan_sac, sac.make_sac, sac.Hyper)

@@ -16,6 +16,7 @@ import optax
 
 from envs import EnvState, VecEnv
 from susacer_jax import losses, replay, sustain
+from susacer_jax.algos import off_policy
 from susacer_jax.config import number, plan_networks, plan_replay, plan_schedule, value_at
 from susacer_jax.distributions import gaussian_log_prob
 from susacer_jax.networks import MLP, Critic
@@ -109,18 +110,7 @@ class Acer:
         actor_params = self.actor.init(actor_key, env_state.obs[:1])
         critic_params = self.critic.init(critic_key, env_state.obs[:1])
         num_envs, action_dim = self.env.num_envs, self.env.action_size
-        example = replay.Transition(
-            obs=env_state.obs,
-            action=jnp.zeros((num_envs, action_dim)),
-            reward=jnp.zeros((num_envs,)),
-            terminated=jnp.zeros((num_envs,), bool),
-            truncated=jnp.zeros((num_envs,), bool),
-            next_obs=env_state.obs,
-            new=jnp.zeros((num_envs,), bool),
-            forced=jnp.zeros((num_envs,), bool),
-            log_prob=jnp.zeros((num_envs,)),
-            p=jnp.zeros((num_envs,)),
-        )
+        example = off_policy.example_transition(env_state, num_envs, action_dim)
         return TrainState(
             actor_params=actor_params,
             critic_params=critic_params,
@@ -137,50 +127,15 @@ class Acer:
         )
 
     def collect_step(self, state: TrainState) -> tuple[TrainState, dict]:
-        """One vector step: behaviour policy with the sustain process, env step, replay add."""
-        key, noise_key, sustain_key = jax.random.split(state.key, 3)
+        """One vector step: the Gaussian behaviour policy with the sustain process, env step, replay add."""
         schedule = self.schedule(state.env_steps, state.hyper)
-        obs = state.env_state.obs
-        mean = self.mean_action(state.actor_params, obs)
-        candidate = mean + schedule.std * jax.random.normal(noise_key, mean.shape)
-        decision = jax.vmap(sustain.decide, in_axes=(0, 0, 0, 0, 0, None, None))(
-            jax.random.split(sustain_key, self.env.num_envs),
-            candidate,
-            state.sustain.previous_action,
-            state.sustain.hold_length,
-            state.sustain.episode_start,
-            schedule.p,
-            self.config.n,
-        )
-        env_state, result = self.env.step(state.env_state, decision.action)
-        ended = result.terminated | result.truncated
-        transition = replay.Transition(
-            obs=obs,
-            action=decision.action,
-            reward=result.reward,
-            terminated=result.terminated,
-            truncated=result.truncated,
-            next_obs=result.final_obs,
-            new=decision.new,
-            forced=decision.forced,
-            log_prob=gaussian_log_prob(decision.action, mean, schedule.std),
-            p=jnp.broadcast_to(schedule.p, result.reward.shape),
-        )
-        episode_return = state.episode_return + result.reward
-        info = {
-            "finished_return_sum": jnp.sum(jnp.where(ended, episode_return, 0.0)),
-            "finished_episodes": jnp.sum(ended),
-            "new_action_fraction": jnp.mean(decision.new),
-        }
-        state = state._replace(
-            replay=replay.add(state.replay, transition),
-            env_state=env_state,
-            sustain=sustain.advance(state.sustain, decision, ended),
-            episode_return=jnp.where(ended, 0.0, episode_return),
-            env_steps=state.env_steps + self.env.num_envs,
-            key=key,
-        )
-        return state, info
+
+        def policy(obs, noise_key):
+            mean = self.mean_action(state.actor_params, obs)
+            candidate = mean + schedule.std * jax.random.normal(noise_key, mean.shape)
+            return candidate, lambda action: gaussian_log_prob(action, mean, schedule.std)
+
+        return off_policy.collect_step(self.env, state, policy, schedule.p, self.config.n)
 
     # ---- learning ------------------------------------------------------------------------------------------
     def gradients(self, state: TrainState, batch: replay.Trajectories) -> tuple[Any, Any, dict]:
@@ -217,56 +172,19 @@ class Acer:
         return state, metrics
 
     def _adam_step(self, params, opt_state, grads, learning_rate):
-        # The learning rate multiplies Adam's direction here (not inside optax) so that it can be a swept array.
-        direction, opt_state = self.optimizer.update(grads, opt_state, params)
-        params = jax.tree.map(lambda p, u: p - learning_rate * u, params, direction)
-        return params, opt_state
+        return off_policy.adam_step(self.optimizer, params, opt_state, grads, learning_rate)
 
     # ---- the jitted chunk ----------------------------------------------------------------------------------
-    def cycle(self, state: TrainState, _=None) -> tuple[TrainState, dict]:
-        state, collect_info = jax.lax.scan(
-            lambda s, _: self.collect_step(s), state, None, length=self.config.vector_steps_per_cycle
-        )
-        learning = state.env_steps >= self.config.learning_starts
-
-        def learn(s):
-            s, metrics = jax.lax.scan(lambda s, _: self.update(s), s, None, length=self.config.updates_per_cycle)
-            return s, jax.tree.map(jnp.mean, metrics)
-
-        def skip(s):
-            return s, jax.tree.map(jnp.zeros_like, jax.eval_shape(learn, s)[1])
-
-        state, update_metrics = jax.lax.cond(learning, learn, skip, state)
-        info = {
-            "finished_return_sum": jnp.sum(collect_info["finished_return_sum"]),
-            "finished_episodes": jnp.sum(collect_info["finished_episodes"]),
-            "new_action_fraction": jnp.mean(collect_info["new_action_fraction"]),
-            "learned": learning.astype(jnp.float32),
-            **update_metrics,
-        }
-        return state, info
-
     def train_chunk(self, state: TrainState, num_cycles: int) -> tuple[TrainState, dict]:
-        """``num_cycles`` cycles; returns per-chunk metrics (update metrics averaged over cycles that learned)."""
-        state, info = jax.lax.scan(self.cycle, state, None, length=num_cycles)
-        learned = info.pop("learned")
-        summed = {k: jnp.sum(info.pop(k)) for k in ("finished_return_sum", "finished_episodes")}
-        new_fraction = jnp.mean(info.pop("new_action_fraction"))
-        denominator = jnp.maximum(jnp.sum(learned), 1.0)
-        averaged = {k: jnp.sum(v * learned) / denominator for k, v in info.items()}
+        """``num_cycles`` cycles (``off_policy.train_chunk``), plus the schedule at the chunk's end."""
+        state, metrics = off_policy.train_chunk(state, num_cycles, self.collect_step, self.update, self.config)
         schedule = self.schedule(state.env_steps, state.hyper)
         return state, {
-            **summed,
-            **averaged,
-            "new_action_fraction": new_fraction,
+            **metrics,
             "expected_hold": schedule.expected_hold,
             "p": schedule.p,
-            "params_finite": _all_finite((state.actor_params, state.critic_params)),
+            "params_finite": off_policy.all_finite((state.actor_params, state.critic_params)),
         }
-
-
-def _all_finite(tree) -> jax.Array:
-    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)]))
 
 
 def acer_gradients(

@@ -1,0 +1,80 @@
+"""Our SAC against Brax's SAC trainer (``brax.training.agents.sac.train``) with matched settings, in one run.
+
+Per env (Brax hopper and halfcheetah, generalized backend) and seed: 64 environments, one gradient step of batch
+256 per vector step, learning after 10240 steps, replay 1e6, MLPs 256-256 ReLU with LeCun-uniform kernels, Adam
+3e-4 for actor, critics and temperature, gamma 0.99, tau 0.005, reward scale 1, initial temperature 1, target
+entropy -action_dim / 2 (Brax's fixed choice; ours defaults to -action_dim and is set to match), evaluation with the
+mean action on 5 episodes, the last at the budget. Unmatched: Brax's actor std is softplus(x) + 0.001, ours
+exp(clip(log_std, -5, 2)). Figures: env steps/s while learning (compile and evaluation excluded) and the return of
+the last evaluation at the same budget; per env the ratios ours / Brax (steps/s target >= 1). Prints one JSON line.
+
+    python benchmarks/bench_sac.py [--steps 300000] [--envs hopper halfcheetah] [--seeds 0 1 2]
+"""
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import envs
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from train_compare import brax_sac, ours  # noqa: E402
+
+NUM_ENVS, BATCH, LEARNING_STARTS, LR, GAMMA, TAU, EVALS = 64, 256, 10_240, 3e-4, 0.99, 0.005, 5
+ACTION_SIZE = {"hopper": 3, "halfcheetah": 6}
+
+
+def ours_sac(env_name: str, backend: str, steps: int, seed: int, algo: str) -> dict:
+    return ours([
+        f"env={env_name}", f"env.backend={backend}", f"num_envs={NUM_ENVS}", f"total_timesteps={steps}",
+        f"eval.interval={steps // EVALS}", "eval.episodes=5", f"seed={seed}", f"algo={algo}",
+        f"algo.batch_size={BATCH}", f"algo.updates_per_step={1 / NUM_ENVS}", f"algo.learning_starts={LEARNING_STARTS}",
+        f"algo.actor_lr={LR}", f"algo.critic_lr={LR}", f"algo.alpha_lr={LR}", f"algo.gamma={GAMMA}", f"algo.tau={TAU}",
+        "algo.reward_scale=1.0", "algo.init_alpha=1.0", f"algo.target_entropy={-0.5 * ACTION_SIZE[env_name]}",
+        "algo.hidden_sizes=[256,256]", "algo.activation=relu",
+    ])
+
+
+def brax_matched(env_name: str, backend: str, steps: int, seed: int) -> dict:
+    return brax_sac(env_name, backend, steps, num_envs=NUM_ENVS, num_eval_envs=5, batch_size=BATCH,
+                    grad_updates_per_step=1, min_replay_size=LEARNING_STARTS, max_replay_size=1_000_000,
+                    learning_rate=LR, discounting=GAMMA, tau=TAU, reward_scaling=1.0, deterministic_eval=True,
+                    num_evals=EVALS + 1, seed=seed)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--steps", type=int, default=300_000)
+    parser.add_argument("--envs", nargs="+", default=["hopper", "halfcheetah"])
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0])
+    parser.add_argument("--backend", default="generalized")
+    parser.add_argument("--algo", default="sac", choices=["sac", "sussac"])
+    args = parser.parse_args()
+    envs.enable_compilation_cache()
+    result = {"benchmark": "sac", "backend": args.backend, "num_envs": NUM_ENVS, "batch": BATCH,
+              "updates_per_vector_step": 1, "steps": args.steps, "seeds": args.seeds, "algo": args.algo,
+              "target_ratio": 1.0}
+    for env_name in args.envs:
+        runs = {"ours": [], "brax": []}
+        for seed in args.seeds:
+            runs["ours"].append(ours_sac(env_name, args.backend, args.steps, seed, args.algo))
+            runs["brax"].append(brax_matched(env_name, args.backend, args.steps, seed))
+        row = {}
+        for side, side_runs in runs.items():
+            rates = [r["env_steps_per_s"] for r in side_runs]
+            finals = [r["final_return"] for r in side_runs]
+            row[side] = {"env_steps_per_s": float(np.mean(rates)), "final_return_mean": float(np.mean(finals)),
+                         "final_return_std": float(np.std(finals)), "final_returns": finals,
+                         "curves": [r["curve"] for r in side_runs]}
+        row["ours"]["compile_s"] = [r["compile_s"] for r in runs["ours"]]
+        row["steps_per_s_ratio"] = row["ours"]["env_steps_per_s"] / row["brax"]["env_steps_per_s"]
+        row["return_difference"] = row["ours"]["final_return_mean"] - row["brax"]["final_return_mean"]
+        result[env_name] = row
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,55 @@
+"""Shared pieces of the end-to-end training benchmarks (bench_train.py, bench_sac.py): one run of our trainer and
+one run of Brax's own SAC trainer, each reporting environment steps/s while learning and the return it reached.
+
+Throughput excludes compilation and evaluation: for us the chunks after learning started (metrics.csv), for Brax
+its own ``training/sps`` of the last epoch.
+"""
+
+import csv
+import tempfile
+from pathlib import Path
+
+import jax
+from hydra import compose, initialize_config_dir
+
+from susacer_jax.train import train
+
+CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "configs")
+
+
+def ours(overrides: list[str]) -> dict:
+    """Train with these config overrides (``logger.progress=false`` added); env steps/s over the chunks after the
+    first (which holds the warm-up without updates), compile time and the final evaluation's return."""
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        cfg = compose("config", overrides=[*overrides, "logger.progress=false"])
+    with tempfile.TemporaryDirectory() as run_dir:
+        summary = train(cfg, run_dir, log=lambda *_: None)
+        with open(Path(run_dir) / "metrics.csv") as f:
+            rows = list(csv.DictReader(f))
+        with open(Path(run_dir) / "evaluations.csv") as f:
+            curve = [(int(r["step"]), float(r["return_mean"])) for r in csv.DictReader(f)]
+    first, last = rows[0 if len(rows) == 1 else 1], rows[-1]
+    span = float(last["train_s"]) - (float(first["train_s"]) if len(rows) > 1 else 0.0)
+    steps = int(last["step"]) - (int(first["step"]) if len(rows) > 1 else 0)
+    return {"env_steps_per_s": steps / span, "compile_s": summary["compile_s"],
+            "final_return": summary["final_return"], "curve": curve}
+
+
+def brax_sac(env_name: str, backend: str, steps: int, **settings) -> dict:
+    """Brax's ``agents.sac.train`` on ``brax.envs.get_environment(env_name, backend)`` for ``steps`` environment
+    steps; ``settings`` go to ``sac.train`` (episode_length 1000 and one progress report per evaluation added)."""
+    from brax import envs as brax_envs
+    from brax.training.agents.sac import train as sac
+
+    if not hasattr(jax, "device_put_replicated"):
+        # brax 0.14.2 calls this name, which jax 0.10 removed: the same placement, done with device_put.
+        jax.device_put_replicated = lambda x, devices: jax.device_put(
+            jax.tree.map(lambda y: jax.numpy.stack([y] * len(devices)), x), devices[0])
+    progress = []
+    sac.train(
+        environment=brax_envs.get_environment(env_name, backend=backend), num_timesteps=steps,
+        episode_length=1000, progress_fn=lambda step, metrics: progress.append((step, metrics)), **settings,
+    )
+    last = progress[-1][1]
+    return {"env_steps_per_s": float(last["training/sps"]), "final_return": float(last["eval/episode_reward"]),
+            "curve": [(int(step), float(m["eval/episode_reward"])) for step, m in progress]}

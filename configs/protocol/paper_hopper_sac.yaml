@@ -1,0 +1,18 @@
+# SAC on paper_hopper: the paper's SAC settings (shared/reference/paper_hyperparameters.md: tau 0.005, minibatch 256,
+# memory 1e6, learning start 1e4, one gradient step per environment step, reward scale 0.03 for Hopper). The reference
+# is silent on step sizes, networks and the temperature: 3e-4 for actor, critics and temperature, MLPs 256-256 ReLU,
+# gamma 0.99 and automatic temperature tuning (target entropy -action_dim) are the common SAC defaults (Haarnoja et
+# al. 2018), not the paper's word. Merged into `algo` by experiment=paper_hopper (configs/config.yaml).
+tau: 0.005
+reward_scale: 0.03
+batch_size: 256
+buffer_size: 1000000
+learning_starts: 10000
+updates_per_step: 1.0
+actor_lr: 3.0e-4
+critic_lr: 3.0e-4
+alpha_lr: 3.0e-4
+init_alpha: 1.0
+gamma: 0.99
+hidden_sizes: [256, 256]
+activation: relu

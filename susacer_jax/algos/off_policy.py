@@ -1,0 +1,133 @@
+"""What the off-policy algorithms (SusACER/ACER and SusSAC/SAC) share: collecting a vector step with the sustain
+process, the cycle of collection and gradient steps, the jitted chunk of cycles, and Adam with a swept step size.
+
+Each function works on the algorithm's own TrainState (a NamedTuple) through the fields every off-policy state has:
+``replay``, ``env_state``, ``sustain``, ``episode_return``, ``env_steps``, ``updates``, ``key``.
+"""
+
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from envs import VecEnv
+from susacer_jax import replay, sustain
+
+# policy(obs [num_envs, obs_dim], key) -> (candidate [num_envs, action_dim], log_prob(action) -> [num_envs]): a
+# fresh draw from the behaviour policy, and the behaviour log-density of whichever action is executed.
+Policy = Callable[[jax.Array, jax.Array], tuple[jax.Array, Callable[[jax.Array], jax.Array]]]
+
+
+def example_transition(env_state, num_envs: int, action_dim: int) -> replay.Transition:
+    """A zero Transition batched over environments, shaping an empty replay buffer."""
+    return replay.Transition(
+        obs=env_state.obs,
+        action=jnp.zeros((num_envs, action_dim)),
+        reward=jnp.zeros((num_envs,)),
+        terminated=jnp.zeros((num_envs,), bool),
+        truncated=jnp.zeros((num_envs,), bool),
+        next_obs=env_state.obs,
+        new=jnp.zeros((num_envs,), bool),
+        forced=jnp.zeros((num_envs,), bool),
+        log_prob=jnp.zeros((num_envs,)),
+        p=jnp.zeros((num_envs,)),
+    )
+
+
+def collect_step(env: VecEnv, state, policy: Policy, p: jax.Array, hold_limit: int) -> tuple[Any, dict]:
+    """One vector step: the behaviour policy's candidate, the sustain decision (keep the held action with
+    probability 1 - p; new at episode starts and after ``hold_limit`` steps), env step, replay add, episode returns.
+
+    With p = 1 every step takes the candidate: the plain algorithm (ACER, SAC).
+    """
+    key, noise_key, sustain_key = jax.random.split(state.key, 3)
+    obs = state.env_state.obs
+    candidate, log_prob = policy(obs, noise_key)
+    decision = jax.vmap(sustain.decide, in_axes=(0, 0, 0, 0, 0, None, None))(
+        jax.random.split(sustain_key, env.num_envs),
+        candidate,
+        state.sustain.previous_action,
+        state.sustain.hold_length,
+        state.sustain.episode_start,
+        p,
+        hold_limit,
+    )
+    env_state, result = env.step(state.env_state, decision.action)
+    ended = result.terminated | result.truncated
+    transition = replay.Transition(
+        obs=obs,
+        action=decision.action,
+        reward=result.reward,
+        terminated=result.terminated,
+        truncated=result.truncated,
+        next_obs=result.final_obs,
+        new=decision.new,
+        forced=decision.forced,
+        log_prob=log_prob(decision.action),
+        p=jnp.broadcast_to(p, result.reward.shape),
+    )
+    episode_return = state.episode_return + result.reward
+    info = {
+        "finished_return_sum": jnp.sum(jnp.where(ended, episode_return, 0.0)),
+        "finished_episodes": jnp.sum(ended),
+        "new_action_fraction": jnp.mean(decision.new),
+    }
+    state = state._replace(
+        replay=replay.add(state.replay, transition),
+        env_state=env_state,
+        sustain=sustain.advance(state.sustain, decision, ended),
+        episode_return=jnp.where(ended, 0.0, episode_return),
+        env_steps=state.env_steps + env.num_envs,
+        key=key,
+    )
+    return state, info
+
+
+def adam_step(optimizer, params, opt_state, grads, learning_rate):
+    """One Adam step; the learning rate multiplies Adam's direction here (not inside optax) so that it can be a
+    swept array."""
+    direction, opt_state = optimizer.update(grads, opt_state, params)
+    params = jax.tree.map(lambda p, u: p - learning_rate * u, params, direction)
+    return params, opt_state
+
+
+def cycle(state, collect: Callable, update: Callable, config) -> tuple[Any, dict]:
+    """``config.vector_steps_per_cycle`` collection steps, then (once ``config.learning_starts`` environment steps
+    are stored) ``config.updates_per_cycle`` gradient steps; update metrics are averaged over the cycle."""
+    state, collect_info = jax.lax.scan(lambda s, _: collect(s), state, None, length=config.vector_steps_per_cycle)
+    learning = state.env_steps >= config.learning_starts
+
+    def learn(s):
+        s, metrics = jax.lax.scan(lambda s, _: update(s), s, None, length=config.updates_per_cycle)
+        return s, jax.tree.map(jnp.mean, metrics)
+
+    def skip(s):
+        return s, jax.tree.map(jnp.zeros_like, jax.eval_shape(learn, s)[1])
+
+    state, update_metrics = jax.lax.cond(learning, learn, skip, state)
+    info = {
+        "finished_return_sum": jnp.sum(collect_info["finished_return_sum"]),
+        "finished_episodes": jnp.sum(collect_info["finished_episodes"]),
+        "new_action_fraction": jnp.mean(collect_info["new_action_fraction"]),
+        "learned": learning.astype(jnp.float32),
+        **update_metrics,
+    }
+    return state, info
+
+
+def train_chunk(state, num_cycles: int, collect: Callable, update: Callable, config) -> tuple[Any, dict]:
+    """``num_cycles`` cycles as one scan; per-chunk metrics: finished episodes and their return summed, update
+    metrics averaged over the cycles that learned, the new-action fraction averaged over all steps."""
+    state, info = jax.lax.scan(lambda s, _: cycle(s, collect, update, config), state, None, length=num_cycles)
+    learned = info.pop("learned")
+    summed = {k: jnp.sum(info.pop(k)) for k in ("finished_return_sum", "finished_episodes")}
+    new_fraction = jnp.mean(info.pop("new_action_fraction"))
+    denominator = jnp.maximum(jnp.sum(learned), 1.0)
+    averaged = {k: jnp.sum(v * learned) / denominator for k, v in info.items()}
+    return state, {**summed, **averaged, "new_action_fraction": new_fraction}
+
+
+def all_finite(tree) -> jax.Array:
+    """[] bool: every leaf of ``tree`` is finite."""
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)]))
