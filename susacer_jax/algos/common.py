@@ -1,5 +1,5 @@
-"""Small pure pieces every algorithm's training chunk uses: episode-return bookkeeping, a finiteness check and
-a gradient step whose learning rate is a (swept) array."""
+"""Small pure pieces every algorithm's training chunk uses (off-policy SusACER/SAC through ``off_policy``, and PPO):
+episode-return bookkeeping, a finiteness check and an Adam step whose learning rate is a (swept) array."""
 
 from typing import Any
 
@@ -26,10 +26,10 @@ def all_finite(tree: Any) -> jax.Array:
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)]))
 
 
-def optimizer_step(
+def adam_step(
     optimizer: optax.GradientTransformation, params: Any, opt_state: Any, grads: Any, learning_rate: jax.Array
 ) -> tuple[Any, Any]:
-    """params - learning_rate * direction, where ``optimizer`` (without a learning rate) gives the direction.
+    """params - learning_rate * direction, where ``optimizer`` (Adam, without a learning rate) gives the direction.
 
     The learning rate multiplies the direction here, not inside optax, so that it can be a swept array.
     """

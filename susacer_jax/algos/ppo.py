@@ -39,10 +39,11 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import optax
+from flax.linen.initializers import orthogonal
 
 from envs import EnvState, VecEnv
 from susacer_jax import losses, normalization
-from susacer_jax.algos.common import all_finite, optimizer_step, track_episodes
+from susacer_jax.algos.common import adam_step, all_finite, track_episodes
 from susacer_jax.config import ConfigError, number, plan_networks, value_at
 from susacer_jax.distributions import gaussian_entropy, gaussian_log_prob
 from susacer_jax.networks import MLP, Critic
@@ -266,7 +267,7 @@ class Ppo:
             trainable, opt_state, _ = carry
             grads, info = jax.grad(self.loss, has_aux=True)(trainable, obs_stats, minibatch, hyper)
             stop = info["approx_kl"] > 1.5 * hyper.target_kl  # SB3: checked before this minibatch's step
-            new_trainable, new_opt_state = optimizer_step(self.optimizer, trainable, opt_state, grads, hyper.lr)
+            new_trainable, new_opt_state = adam_step(self.optimizer, trainable, opt_state, grads, hyper.lr)
             keep = lambda old, new: jax.tree.map(lambda o, n: jnp.where(stop, o, n), old, new)
             return (keep(trainable, new_trainable), keep(opt_state, new_opt_state), stop), (~stop, info)
 
@@ -333,8 +334,9 @@ def make_ppo(env: VecEnv, config: PpoConfig) -> Ppo:
     return Ppo(
         env=env,
         config=config,
-        policy=MLP(config.hidden_sizes, env.action_size, config.activation, init_scheme="orthogonal", output_gain=0.01),
-        critic=Critic(config.hidden_sizes, config.activation, init_scheme="orthogonal"),
+        # Stable-Baselines3's initialisation: orthogonal, gain sqrt(2) in hidden layers, 0.01 / 1 at the outputs.
+        policy=MLP(config.hidden_sizes, env.action_size, config.activation, orthogonal(2**0.5), orthogonal(0.01)),
+        critic=Critic(config.hidden_sizes, config.activation, orthogonal(2**0.5), orthogonal(1.0)),
         optimizer=optax.chain(
             optax.clip_by_global_norm(config.max_grad_norm), optax.scale_by_adam(eps=config.adam_eps)
         ),
