@@ -16,12 +16,10 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
 import envs
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from train_compare import brax_sac, ours  # noqa: E402
+from train_compare import brax_sac, ours, summarize  # noqa: E402
 
 NUM_ENVS, BATCH, LEARNING_STARTS, LR, GAMMA, TAU, EVALS = 64, 256, 10_240, 3e-4, 0.99, 0.005, 5
 ACTION_SIZE = {"hopper": 3, "halfcheetah": 6}
@@ -62,16 +60,7 @@ def main():
         for seed in args.seeds:
             runs["ours"].append(ours_sac(env_name, args.backend, args.steps, seed, args.algo))
             runs["brax"].append(brax_matched(env_name, args.backend, args.steps, seed))
-        row = {}
-        for side, side_runs in runs.items():
-            rates = [r["env_steps_per_s"] for r in side_runs]
-            finals = [r["final_return"] for r in side_runs]
-            row[side] = {"env_steps_per_s": float(np.mean(rates)), "final_return_mean": float(np.mean(finals)),
-                         "final_return_std": float(np.std(finals)), "final_returns": finals,
-                         "curves": [r["curve"] for r in side_runs]}
-        row["ours"]["compile_s"] = [r["compile_s"] for r in runs["ours"]]
-        row["steps_per_s_ratio"] = row["ours"]["env_steps_per_s"] / row["brax"]["env_steps_per_s"]
-        row["return_difference"] = row["ours"]["final_return_mean"] - row["brax"]["final_return_mean"]
+        row = summarize(runs)
         result[env_name] = row
     print(json.dumps(result))
 

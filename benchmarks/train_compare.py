@@ -1,8 +1,9 @@
-"""Shared pieces of the end-to-end training benchmarks (bench_train.py, bench_sac.py): one run of our trainer and
-one run of Brax's own SAC trainer, each reporting environment steps/s while learning and the return it reached.
+"""Shared pieces of the end-to-end training benchmarks (bench_train.py, bench_sac.py, bench_ppo.py): one run of our
+trainer and one run of Brax's own SAC or PPO trainer, each reporting environment steps/s while learning and the
+return it reached, and the per-env summary of several seeds.
 
-Throughput excludes compilation and evaluation: for us the chunks after learning started (metrics.csv), for Brax
-its own ``training/sps`` of the last epoch.
+Throughput excludes compilation and evaluation: for us the chunks after the first (metrics.csv; for the off-policy
+algorithms the first holds the warm-up without updates), for Brax its own ``training/sps`` of the last epoch.
 """
 
 import csv
@@ -10,6 +11,7 @@ import tempfile
 from pathlib import Path
 
 import jax
+import numpy as np
 from hydra import compose, initialize_config_dir
 
 from susacer_jax.train import train
@@ -38,18 +40,45 @@ def ours(overrides: list[str]) -> dict:
 def brax_sac(env_name: str, backend: str, steps: int, **settings) -> dict:
     """Brax's ``agents.sac.train`` on ``brax.envs.get_environment(env_name, backend)`` for ``steps`` environment
     steps; ``settings`` go to ``sac.train`` (episode_length 1000 and one progress report per evaluation added)."""
-    from brax import envs as brax_envs
     from brax.training.agents.sac import train as sac
+
+    return _brax_run(sac.train, env_name, backend, steps, **settings)
+
+
+def brax_ppo(env_name: str, backend: str, steps: int, **settings) -> dict:
+    """Brax's ``agents.ppo.train``, as :func:`brax_sac`."""
+    from brax.training.agents.ppo import train as ppo
+
+    return _brax_run(ppo.train, env_name, backend, steps, **settings)
+
+
+def _brax_run(brax_train, env_name: str, backend: str, steps: int, **settings) -> dict:
+    from brax import envs as brax_envs
 
     if not hasattr(jax, "device_put_replicated"):
         # brax 0.14.2 calls this name, which jax 0.10 removed: the same placement, done with device_put.
         jax.device_put_replicated = lambda x, devices: jax.device_put(
             jax.tree.map(lambda y: jax.numpy.stack([y] * len(devices)), x), devices[0])
     progress = []
-    sac.train(
+    brax_train(
         environment=brax_envs.get_environment(env_name, backend=backend), num_timesteps=steps,
         episode_length=1000, progress_fn=lambda step, metrics: progress.append((step, metrics)), **settings,
     )
     last = progress[-1][1]
     return {"env_steps_per_s": float(last["training/sps"]), "final_return": float(last["eval/episode_reward"]),
             "curve": [(int(step), float(m["eval/episode_reward"])) for step, m in progress]}
+
+
+def summarize(runs: dict[str, list[dict]]) -> dict:
+    """Per side ("ours", "brax": one result per seed): mean env steps/s, final return mean/std, the curves; plus
+    the steps/s ratio ours / Brax and the difference of the mean final returns."""
+    row = {}
+    for side, side_runs in runs.items():
+        finals = [r["final_return"] for r in side_runs]
+        row[side] = {"env_steps_per_s": float(np.mean([r["env_steps_per_s"] for r in side_runs])),
+                     "final_return_mean": float(np.mean(finals)), "final_return_std": float(np.std(finals)),
+                     "final_returns": finals, "curves": [r["curve"] for r in side_runs]}
+    row["ours"]["compile_s"] = [r["compile_s"] for r in runs["ours"]]
+    row["steps_per_s_ratio"] = row["ours"]["env_steps_per_s"] / row["brax"]["env_steps_per_s"]
+    row["return_difference"] = row["ours"]["final_return_mean"] - row["brax"]["final_return_mean"]
+    return row
