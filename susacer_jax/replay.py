@@ -4,12 +4,15 @@ Layout: every stored field has shape ``[capacity_per_env, num_envs, ...]``; one 
 write cursor, in place (``dynamic_update_index_in_dim``), so an insert costs the size of a row, never of the buffer.
 All environments are written together, so one cursor and one size serve every column.
 
+Two samplers: :func:`sample` (SusACER) draws n-step trajectories starting at agent steps; :func:`sample_transitions`
+(SAC) draws single transitions uniformly over all stored steps. Both draw positions with :func:`draw_positions`.
+
 Why not flashbax: its trajectory buffer samples start positions uniformly over *all* stored steps and knows nothing
 of episode ends, while SusACER needs starts drawn uniformly over *agent steps* (``new = 1``) and trajectories cut at
 the end of their episode (DESIGN §1). Both are a few lines here on top of a plain ring buffer.
 """
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -75,6 +78,12 @@ def replay_bytes(replay: ReplayState) -> int:
     return sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(replay.data))
 
 
+def buffer_note(state: Any, per: str = "") -> str:
+    """``"buffer 12.3 MiB{per} | "`` for a train state with a replay buffer, "" for one without (PPO)."""
+    replay = getattr(state, "replay", None)
+    return "" if replay is None else f"buffer {replay_bytes(replay) / 2**20:.1f} MiB{per} | "
+
+
 def add(replay: ReplayState, step: Transition) -> ReplayState:
     """Write one vector step ([num_envs, ...] leaves) at the cursor, overwriting the oldest row once full."""
     capacity = replay.data.reward.shape[0]
@@ -90,32 +99,38 @@ def add(replay: ReplayState, step: Transition) -> ReplayState:
     )
 
 
-def sample_starts(replay: ReplayState, key: jax.Array, batch_size: int, n: int) -> tuple[jax.Array, jax.Array]:
-    """Draw trajectory starts uniformly over stored agent steps whose whole n-step window is stored.
+def draw_positions(replay: ReplayState, key: jax.Array, batch_size: int, n: int) -> tuple[jax.Array, jax.Array]:
+    """Positions drawn uniformly over the stored steps whose whole n-step window is stored (n = 1: every stored
+    step), each (row, env) equally likely.
 
     A start at logical offset o (0 = oldest stored row) is valid when o <= size - n, so the window o .. o+n-1 never
     reaches past the newest row, i.e. never crosses the write cursor. Requires size >= n.
-
-    Rejection sampling, in one vectorised round first: draw ``CANDIDATES_PER_SLOT * n * batch_size`` uniform
-    positions and keep the first ``batch_size`` agent steps in draw order (the accepted draws of an i.i.d. sequence
-    are i.i.d. uniform over the agent steps, so this is exact). With hold limit L_max = n at least one step in n is an
-    agent step, so the round is short only with negligible probability; a short round is topped up slot by slot by
-    further rounds (a ``while_loop``), which keeps the result exact in every case.
 
     Returns: (row [batch], env [batch]) int32 indices into the buffer.
     """
     capacity, num_envs = replay.data.new.shape
     num_offsets = replay.size - n + 1
     oldest = (replay.cursor - replay.size) % capacity
+    offset_key, env_key = jax.random.split(key)
+    offset = jax.random.randint(offset_key, (batch_size,), 0, jnp.maximum(num_offsets, 1))
+    env = jax.random.randint(env_key, (batch_size,), 0, num_envs)
+    return (oldest + offset) % capacity, env
 
-    def draw(draw_key, count):
-        offset_key, env_key = jax.random.split(draw_key)
-        offset = jax.random.randint(offset_key, (count,), 0, jnp.maximum(num_offsets, 1))
-        env = jax.random.randint(env_key, (count,), 0, num_envs)
-        return (oldest + offset) % capacity, env
 
+def sample_starts(replay: ReplayState, key: jax.Array, batch_size: int, n: int) -> tuple[jax.Array, jax.Array]:
+    """Draw trajectory starts uniformly over stored agent steps whose whole n-step window is stored: uniform draws
+    (:func:`draw_positions`) kept if they are agent steps (``new``), redrawn otherwise. Requires size >= n.
+
+    Rejection sampling, in one vectorised round first: draw ``CANDIDATES_PER_SLOT * n * batch_size`` positions and
+    keep the first ``batch_size`` agent steps in draw order (the accepted draws of an i.i.d. sequence are i.i.d.
+    uniform over the agent steps, so this is exact). With hold limit L_max = n at least one step in n is an agent
+    step, so the round is short only with negligible probability; a short round is topped up slot by slot by further
+    rounds (a ``while_loop``), which keeps the result exact in every case.
+
+    Returns: (row [batch], env [batch]) int32 indices into the buffer.
+    """
     key, first_key = jax.random.split(key)
-    candidate_row, candidate_env = draw(first_key, CANDIDATES_PER_SLOT * n * batch_size)
+    candidate_row, candidate_env = draw_positions(replay, first_key, CANDIDATES_PER_SLOT * n * batch_size, n)
     candidate_new = replay.data.new[candidate_row, candidate_env]
     (first_accepted,) = jnp.nonzero(candidate_new, size=batch_size, fill_value=0)
     row, env = candidate_row[first_accepted], candidate_env[first_accepted]
@@ -128,7 +143,7 @@ def sample_starts(replay: ReplayState, key: jax.Array, batch_size: int, n: int) 
     def redraw(carry):
         round_key, row, env, accepted, rounds = carry
         round_key, draw_key = jax.random.split(round_key)
-        new_row, new_env = draw(draw_key, batch_size)
+        new_row, new_env = draw_positions(replay, draw_key, batch_size, n)
         row = jnp.where(accepted, row, new_row)
         env = jnp.where(accepted, env, new_env)
         return round_key, row, env, replay.data.new[row, env], rounds + 1
@@ -162,3 +177,10 @@ def sample(replay: ReplayState, key: jax.Array, batch_size: int, n: int) -> Traj
     """A minibatch of ``batch_size`` trajectories of up to n steps starting at uniformly drawn agent steps."""
     row, env = sample_starts(replay, key, batch_size, n)
     return gather(replay, row, env, n)
+
+
+def sample_transitions(replay: ReplayState, key: jax.Array, batch_size: int) -> Transition:
+    """A minibatch of ``batch_size`` single transitions drawn uniformly (with replacement) over all stored steps,
+    as SAC samples: Transition leaves [batch, ...]. Requires size >= 1."""
+    row, env = draw_positions(replay, key, batch_size, 1)
+    return jax.tree.map(lambda buf: buf[row, env], replay.data)

@@ -1,4 +1,4 @@
-"""Train SusACER or ACER: ``python -m susacer_jax.train env=hopper algo=susacer num_envs=64 seed=0``.
+"""Train any registered algorithm: ``python -m susacer_jax.train env=hopper algo=susacer num_envs=64 seed=0``.
 
 The host loop is short: it compiles one training chunk (``eval.interval`` environment steps as one ``lax.scan``)
 and one evaluator ahead of time, then alternates them, writing the run folder as it goes:
@@ -26,12 +26,12 @@ from omegaconf import DictConfig, OmegaConf
 import envs
 from susacer_jax import checkpoint
 from susacer_jax import metrics as metrics_lib
-from susacer_jax.algos.acer import make_acer
+from susacer_jax.algos import lookup
 from susacer_jax.config import ConfigError, RunPlan, plan_run
 from susacer_jax.evaluation import make_evaluator
 from susacer_jax.files import csv_text, write_atomic
 from susacer_jax.logger import RunLogger, format_duration
-from susacer_jax.replay import replay_bytes
+from susacer_jax.replay import buffer_note
 
 # How many times each jitted function was traced in this process (tests assert one compilation per run).
 TRACE_COUNTS: Counter = Counter()
@@ -77,7 +77,7 @@ class RunFolder:
         return row
 
     def add_metrics(self, step: int, metrics: dict[str, float], **timing: float) -> dict:
-        """Record one chunk's training metrics (the dict that ``Acer.train_chunk`` returns) and rewrite metrics.csv."""
+        """Record one chunk's training metrics (the dict the agent's ``train_chunk`` returns); rewrite metrics.csv."""
         metrics = dict(metrics)
         episodes = metrics.pop("finished_episodes")
         return_sum = metrics.pop("finished_return_sum")
@@ -110,7 +110,7 @@ def resolved_config(cfg: DictConfig, backend: str) -> dict:
 
 def build_agent(plan: RunPlan, env: envs.VecEnv):
     """The agent of a run (its algorithm on ``env``); train, evaluate and render all build it here."""
-    return make_acer(env, plan.algo)
+    return lookup(plan.algo_name).make(env, plan.algo)
 
 
 def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, Any]:
@@ -160,8 +160,9 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
         f"susacer_jax | devices {jax.devices()} | env {train_env.name} ({train_env.backend}, obs "
         f"{train_env.obs_size}, act {train_env.action_size}) | algo {cfg.algo.name} | num_envs {train_env.num_envs}"
         f" | {plan.env_steps} env steps | replay ratio {replay_ratio:g} updates/env step "
-        f"({plan.algo.updates_per_cycle} per {plan.algo.vector_steps_per_cycle} vector steps) | buffer "
-        f"{replay_bytes(state.replay) / 2**20:.1f} MiB | compile {compile_s:.1f} s | run dir {folder.path}"
+        f"({plan.algo.updates_per_cycle} per {plan.algo.vector_steps_per_cycle} vector steps) | "
+        + buffer_note(state)
+        + f"compile {compile_s:.1f} s | run dir {folder.path}"
     )
     first_chunk = loop["chunk"] + 1
     run_log = RunLogger(cfg.logger, folder.path, plan.env_steps, start_step=(first_chunk - 1) * plan.steps_per_chunk,
