@@ -3,6 +3,11 @@
 A random policy keeps the pole up for ~5-100 steps (return = steps survived, at most 1000 here). In trial runs
 (seeds 0-2, before the pool resets) both reached 1000 by 25k steps; with the pool resets ACER seed 0 reached 1000 at
 35k steps and stayed there to 50k. The check: the best of the last three evaluations (40k-50k) is >= 500.
+
+SAC and SusSAC (one update of batch 128 per environment step, target entropy -1/2 as Brax's SAC): the mean-action
+policy falls after ~44 steps untrained, sits at ~80-150 for ~25k steps and breaks through to 1000 by 32k steps
+(seed 0, both; with target entropy -1 it stayed near 100 up to 40k, as did runs with fewer updates). The check: the
+best of the evaluations at 32k-40k is >= 500. ~1-2.5 min each on 2 busy cores.
 """
 
 import csv
@@ -29,7 +34,31 @@ LEARNING = [
 @pytest.mark.parametrize("algo", [["algo=susacer", "algo.e0=2", "algo.te=10000"], ["algo=acer"]],
                          ids=["susacer", "acer"])
 def test_learns_inverted_pendulum(tmp_path, algo):
-    train(compose_config(*LEARNING, *algo), tmp_path, log=lambda *_: None)
+    _check_learns(tmp_path, [*LEARNING, *algo])
+
+
+SAC_LEARNING = [
+    "env=inverted_pendulum",
+    "env.backend=generalized",
+    "num_envs=8",
+    "total_timesteps=40000",
+    "eval.interval=4000",
+    "algo.learning_starts=1000",
+    "algo.updates_per_step=1",
+    "algo.hidden_sizes=[64,64]",
+    "algo.batch_size=128",
+    "algo.target_entropy=-0.5",
+    "logger.progress=false",
+]
+
+
+@pytest.mark.parametrize("algo", [["algo=sussac", "algo.e0=2", "algo.te=10000"], ["algo=sac"]], ids=["sussac", "sac"])
+def test_sac_learns_inverted_pendulum(tmp_path, algo):
+    _check_learns(tmp_path, [*SAC_LEARNING, *algo])
+
+
+def _check_learns(tmp_path, overrides):
+    train(compose_config(*overrides), tmp_path, log=lambda *_: None)
     with open(tmp_path / "evaluations.csv") as f:
         returns = [float(row["return_mean"]) for row in csv.DictReader(f)]
     assert returns[0] < 200  # the untrained policy falls quickly

@@ -23,9 +23,15 @@ def _read_csv(path):
         return list(csv.DictReader(f))
 
 
-def test_sac_sweep_point_equals_the_single_run(tmp_path):
-    single = tmp_path / "single"
-    train(_configs()[1], single, log=lambda *_: None)
+@pytest.fixture(scope="module")
+def single(tmp_path_factory):
+    """The single run of POINTS[1] (shared by the tests: each run costs a compilation)."""
+    folder = tmp_path_factory.mktemp("sac") / "single"
+    train(_configs()[1], folder, log=lambda *_: None)
+    return folder
+
+
+def test_sac_sweep_point_equals_the_single_run(single, tmp_path):
     dirs = [tmp_path / "grid" / str(i) for i in range(len(POINTS))]
     logs = []
     sweep.TRACE_COUNTS.clear()
@@ -45,15 +51,15 @@ def test_sac_sweep_point_equals_the_single_run(tmp_path):
     assert summary["env_steps"] == 1200 and summary["updates"] == 251  # learning from 200 steps, 1 per vector step
 
 
-def test_sussac_sustains_then_sac_never_does(tmp_path):
+def test_sussac_sustains_and_sac_never_does(single, tmp_path):
     """The behaviour policy's new-action fraction: ~1/E_t (plus forced starts) for sussac, exactly 1 for sac."""
-    fractions = {}
-    for algo, extra in (("sussac", ["algo.e0=4", "algo.te=1e9"]), ("sac", [])):
-        train(compose_config(*TINY, f"algo={algo}", *extra), tmp_path / algo, log=lambda *_: None)
-        fractions[algo] = [float(r["new_action_fraction"]) for r in _read_csv(tmp_path / algo / "metrics.csv")]
-    assert fractions["sac"] == [1.0, 1.0, 1.0]
-    # E = 4, hold limit 4, episodes of ~10-100 steps: between p = 0.25 and ~0.5 with forced starts and limits.
-    assert all(0.25 < f < 0.55 for f in fractions["sussac"]), fractions
+    train(compose_config(*TINY, "algo=sussac", "algo.e0=4", "algo.te=1e9"), tmp_path, log=lambda *_: None)
+    sussac = [float(r["new_action_fraction"]) for r in _read_csv(tmp_path / "metrics.csv")]
+    assert [float(r["new_action_fraction"]) for r in _read_csv(single / "metrics.csv")] == [1.0, 1.0, 1.0]
+    # E = 4 (p = 0.25), hold limit 4 (at least 1/4 new) and a forced new action at each of the ~10-40-step episodes'
+    # starts: between 0.25 and ~0.5.
+    assert all(0.25 < f < 0.55 for f in sussac), sussac
+    assert [float(r["expected_hold"]) for r in _read_csv(tmp_path / "metrics.csv")] == pytest.approx([4.0] * 3)
 
 
 def test_sac_trains_on_the_pybullet_host_backend(tmp_path):
