@@ -8,7 +8,11 @@ mean action on 5 episodes, the last at the budget. Unmatched: Brax's actor std i
 exp(clip(log_std, -5, 2)). Figures: env steps/s while learning (compile and evaluation excluded) and the return of
 the last evaluation at the same budget; per env the ratios ours / Brax (steps/s target >= 1). Prints one JSON line.
 
-    python benchmarks/bench_sac.py [--steps 300000] [--envs hopper halfcheetah] [--seeds 0 1 2]
+    PYTHONPATH=. python benchmarks/bench_sac.py [--steps 200000] [--envs hopper halfcheetah] [--seeds 0 1 2]
+
+(PYTHONPATH=. makes the script import this checkout rather than another editable install.) Measured here at 2e5
+steps, seed 0 (benchmarks/results/bench_sac.json); the three-seed run at 2e5 steps takes about an hour on this
+2-core machine under load.
 """
 
 import argparse
@@ -47,7 +51,7 @@ def brax_matched(env_name: str, backend: str, steps: int, seed: int) -> dict:
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--steps", type=int, default=300_000)
+    parser.add_argument("--steps", type=int, default=200_000)
     parser.add_argument("--envs", nargs="+", default=["hopper", "halfcheetah"])
     parser.add_argument("--seeds", nargs="+", type=int, default=[0])
     parser.add_argument("--backend", default="generalized")
