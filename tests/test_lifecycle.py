@@ -99,6 +99,7 @@ def test_resume_allows_only_budget_logger_and_checkpoint_overrides(reference_run
     assert cfg.seed == 0  # the run's own config, not the composed one
 
 
+@pytest.mark.slow  # a long system test: .ci/run runs it after the default test command
 def test_sigkill_at_a_random_moment_then_resume_gives_the_same_evaluations(tmp_path):
     overrides = [*TINY, "total_timesteps=2800"]  # 7 evaluation intervals
     run_dir = tmp_path / "killed"

@@ -367,6 +367,7 @@ LEARNING = [
 ]
 
 
+@pytest.mark.slow  # a learning check: .ci/run runs it after the default test command
 def test_ppo_learns_inverted_pendulum(tmp_path):
     train(compose_config(*LEARNING), tmp_path, log=lambda *_: None)
     with open(tmp_path / "evaluations.csv") as f:

@@ -123,6 +123,7 @@ def test_sweep_summary_lists_every_point(swept):
     assert len(data["points"]) == 3 and data["wall_s"] > 0
 
 
+@pytest.mark.slow  # a long system test: .ci/run runs it after the default test command
 def test_chunked_sweep_matches_unchunked(swept, tmp_path):
     logs = []
     sweep.TRACE_COUNTS.clear()
@@ -191,6 +192,7 @@ def test_piece_layout(points, max_parallel, devices, layout):
     assert sweep.piece_layout(points, max_parallel, devices) == layout
 
 
+@pytest.mark.slow  # a long system test: .ci/run runs it after the default test command
 def test_cli_vectorized_launcher_shards_over_two_devices(swept, tmp_path):
     """The Hydra launcher end to end, on two forced CPU devices: 4 points, 2 per device."""
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
@@ -214,6 +216,7 @@ def test_cli_vectorized_launcher_shards_over_two_devices(swept, tmp_path):
         assert_same_run(tmp_path / str(job), swept["dirs"][point])
 
 
+@pytest.mark.slow  # a long system test: .ci/run runs it after the default test command
 def test_submitit_local_launcher_runs_two_jobs(swept, tmp_path):
     result = subprocess.run(
         [sys.executable, "-m", "susacer_jax.train", "-m", *TINY, "seed=0,1", "hydra/launcher=submitit_local",
