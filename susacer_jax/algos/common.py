@@ -21,6 +21,11 @@ def track_episodes(
     return jnp.where(ended, 0.0, episode_return), finished_sum, jnp.sum(ended)
 
 
+def swept_arrays(hyper_type: type, **values: float) -> Any:
+    """An algorithm's Hyper (a NamedTuple of swept numbers) with every value as a float32 array ([] for one run)."""
+    return hyper_type(**{k: jnp.asarray(v, jnp.float32) for k, v in values.items()})
+
+
 def all_finite(tree: Any) -> jax.Array:
     """[] bool: every leaf of ``tree`` is free of NaN and infinity."""
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)]))

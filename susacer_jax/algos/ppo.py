@@ -43,7 +43,7 @@ from flax.linen.initializers import orthogonal
 
 from envs import EnvState, VecEnv
 from susacer_jax import losses, normalization
-from susacer_jax.algos.common import adam_step, all_finite, track_episodes
+from susacer_jax.algos.common import adam_step, all_finite, swept_arrays, track_episodes
 from susacer_jax.config import ConfigError, number, plan_networks, value_at
 from susacer_jax.distributions import gaussian_entropy, gaussian_log_prob
 from susacer_jax.networks import MLP, Critic
@@ -92,7 +92,7 @@ class Hyper(NamedTuple):
 
 
 def make_hyper(**values: float) -> Hyper:
-    return Hyper(**{k: jnp.asarray(v, jnp.float32) for k, v in values.items()})
+    return swept_arrays(Hyper, **values)
 
 
 class ActorParams(NamedTuple):

@@ -21,6 +21,7 @@ import optax
 from envs import EnvState, VecEnv
 from susacer_jax import replay, sac_losses, sustain
 from susacer_jax.algos import off_policy
+from susacer_jax.algos.common import swept_arrays
 from susacer_jax.config import number, plan_networks, plan_replay, plan_schedule, value_at
 from susacer_jax.distributions import tanh_gaussian_sample
 from susacer_jax.networks import GaussianActor, TwinQ
@@ -57,7 +58,7 @@ class Hyper(NamedTuple):
 
 
 def make_hyper(**values: float) -> Hyper:
-    return Hyper(**{k: jnp.asarray(v, jnp.float32) for k, v in values.items()})
+    return swept_arrays(Hyper, **values)
 
 
 class TrainState(NamedTuple):
