@@ -33,8 +33,10 @@ def ours(overrides: list[str]) -> dict:
     first, last = rows[0 if len(rows) == 1 else 1], rows[-1]
     span = float(last["train_s"]) - (float(first["train_s"]) if len(rows) > 1 else 0.0)
     steps = int(last["step"]) - (int(first["step"]) if len(rows) > 1 else 0)
+    marks = [(0, 0.0)] + [(int(r["step"]), float(r["train_s"])) for r in rows]
+    by_interval = [(s1, (s1 - s0) / (t1 - t0)) for (s0, t0), (s1, t1) in zip(marks, marks[1:], strict=False)]
     return {"env_steps_per_s": steps / span, "compile_s": summary["compile_s"],
-            "final_return": summary["final_return"], "curve": curve}
+            "final_return": summary["final_return"], "curve": curve, "steps_per_s_by_interval": by_interval}
 
 
 def brax_sac(env_name: str, backend: str, steps: int, **settings) -> dict:
@@ -66,19 +68,33 @@ def _brax_run(brax_train, env_name: str, backend: str, steps: int, **settings) -
     )
     last = progress[-1][1]
     return {"env_steps_per_s": float(last["training/sps"]), "final_return": float(last["eval/episode_reward"]),
-            "curve": [(int(step), float(m["eval/episode_reward"])) for step, m in progress]}
+            "curve": [(int(step), float(m["eval/episode_reward"])) for step, m in progress],
+            # Brax's first epoch includes its compilation; its later epochs are comparable with our chunks.
+            "steps_per_s_by_interval": [(int(step), float(m["training/sps"])) for step, m in progress
+                                        if "training/sps" in m]}
 
 
 def summarize(runs: dict[str, list[dict]]) -> dict:
     """Per side ("ours", "brax": one result per seed): mean env steps/s, final return mean/std, the curves; plus
-    the steps/s ratio ours / Brax and the difference of the mean final returns."""
+    the steps/s ratio ours / Brax and the difference of the mean final returns.
+
+    Also the seed-mean steps/s of every evaluation interval and their ratio ours / Brax interval by interval: the
+    physics costs more in some states than in others (Brax generalized halfcheetah: 32 x 64 steps take 0.93 s with
+    zero actions and 1.20 s with standard normal ones clipped to [-1, 1], in either trainer's wrapper), so two
+    trainers whose policies visit different states differ in speed by more than their own overhead. The early
+    intervals, while both policies are still near their initial ones, compare the trainers most directly (Brax's
+    first one holds its compilation)."""
     row = {}
     for side, side_runs in runs.items():
         finals = [r["final_return"] for r in side_runs]
         row[side] = {"env_steps_per_s": float(np.mean([r["env_steps_per_s"] for r in side_runs])),
                      "final_return_mean": float(np.mean(finals)), "final_return_std": float(np.std(finals)),
-                     "final_returns": finals, "curves": [r["curve"] for r in side_runs]}
+                     "final_returns": finals, "curves": [r["curve"] for r in side_runs],
+                     "steps_per_s_by_interval": np.mean(
+                         [[rate for _, rate in r["steps_per_s_by_interval"]] for r in side_runs], axis=0).tolist()}
     row["ours"]["compile_s"] = [r["compile_s"] for r in runs["ours"]]
     row["steps_per_s_ratio"] = row["ours"]["env_steps_per_s"] / row["brax"]["env_steps_per_s"]
+    pairs = zip(row["ours"]["steps_per_s_by_interval"], row["brax"]["steps_per_s_by_interval"], strict=True)
+    row["steps_per_s_ratio_by_interval"] = [ours / brax for ours, brax in pairs]
     row["return_difference"] = row["ours"]["final_return_mean"] - row["brax"]["final_return_mean"]
     return row
