@@ -11,8 +11,7 @@ the last evaluation at the same budget; per env the ratios ours / Brax (steps/s 
     PYTHONPATH=. python benchmarks/bench_sac.py [--steps 200000] [--envs hopper halfcheetah] [--seeds 0 1 2]
 
 (PYTHONPATH=. makes the script import this checkout rather than another editable install.) Measured here at 2e5
-steps, seed 0 (benchmarks/results/bench_sac.json); the three-seed run at 2e5 steps takes about an hour on this
-2-core machine under load.
+steps, seeds 0-2 on a quiet machine (benchmarks/results/bench_sac.json): the three-seed run took 30 minutes.
 """
 
 import argparse
