@@ -22,51 +22,41 @@ from envs import brax_env
 NUM_ENVS, REPEATS = 64, 4
 
 
+def rollout(step, action_size: int, steps: int):
+    """A jitted scan of ``steps`` vector steps of clipped standard-normal actions: (state, key) -> state.
+
+    step(state, action [NUM_ENVS, action_size]) -> state, for whichever layer is timed.
+    """
+
+    def run(state, key):
+        def body(carry, _):
+            state, key = carry
+            key, action_key = jax.random.split(key)
+            action = jnp.clip(jax.random.normal(action_key, (NUM_ENVS, action_size)), -1, 1)
+            return (step(state, action), key), None
+
+        return jax.lax.scan(body, (state, key), None, length=steps)[0][0]
+
+    return jax.jit(run)
+
+
 def our_layer(name: str, backend: str, mode: str, steps: int):
     env = brax_env.make_vec_env(name, backend, NUM_ENVS, 1000, reset_mode=mode)
-
-    def run(env_state, key):
-        def body(carry, _):
-            env_state, key = carry
-            key, action_key = jax.random.split(key)
-            env_state, _ = env.step(env_state, jax.random.normal(action_key, (NUM_ENVS, env.action_size)))
-            return (env_state, key), None
-
-        return jax.lax.scan(body, (env_state, key), None, length=steps)[0][0]
-
-    return jax.jit(run), jax.jit(env.reset)(jax.random.PRNGKey(1))
+    step = lambda state, action: env.step(state, action)[0]
+    return rollout(step, env.action_size, steps), jax.jit(env.reset)(jax.random.PRNGKey(1))
 
 
 def bare_step(name: str, backend: str, steps: int):
     env = brax_env.make_vec_env(name, backend, NUM_ENVS, 1000)
-
-    def run(physics, key):
-        def body(carry, _):
-            physics, key = carry
-            key, action_key = jax.random.split(key)
-            action = jnp.clip(jax.random.normal(action_key, (NUM_ENVS, env.action_size)), -1, 1)
-            return (env.raw_step(physics, action), key), None
-
-        return jax.lax.scan(body, (physics, key), None, length=steps)[0][0]
-
-    return jax.jit(run), jax.jit(env.reset)(jax.random.PRNGKey(1)).physics
+    return rollout(env.raw_step, env.action_size, steps), jax.jit(env.reset)(jax.random.PRNGKey(1)).physics
 
 
 def brax_layer(name: str, backend: str, steps: int):
     from brax import envs as brax_envs
 
     env = brax_envs.training.wrap(brax_envs.get_environment(name, backend=backend), episode_length=1000)
-
-    def run(env_state, key):
-        def body(carry, _):
-            env_state, key = carry
-            key, action_key = jax.random.split(key)
-            action = jnp.clip(jax.random.normal(action_key, (NUM_ENVS, env.action_size)), -1, 1)
-            return (env.step(env_state, action), key), None
-
-        return jax.lax.scan(body, (env_state, key), None, length=steps)[0][0]
-
-    return jax.jit(run), jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(0), NUM_ENVS))
+    keys = jax.random.split(jax.random.PRNGKey(0), NUM_ENVS)
+    return rollout(env.step, env.action_size, steps), jax.jit(env.reset)(keys)
 
 
 def main():
