@@ -14,7 +14,12 @@ observation normaliser does not clip, ours clips normalised observations to +-10
 learning (compile and evaluation excluded) and the return of the last evaluation at the same budget; per env the
 ratio ours / Brax of steps/s (target >= 1) and the difference of returns. Prints one JSON line.
 
-    python benchmarks/bench_ppo.py [--steps 300000] [--envs hopper halfcheetah] [--seeds 0 1 2]
+    python benchmarks/bench_ppo.py [--steps 300000] [--envs hopper halfcheetah] [--seeds 0 1 2] [--frozen]
+
+--frozen sets both learning rates to 1e-12 and turns observation normalisation off (a changing normaliser would
+change a frozen network's actions), so both policies stay at their initialisation and both trainers step
+statistically the same states: the steps/s ratio then compares the trainers alone, not the states their policies
+reach (a Brax generalized step costs more in some states than in others). Returns are meaningless then.
 
 The budget is rounded up to whole evaluation intervals of whole rollouts (EVALS x 2048 steps), for both sides.
 """
@@ -35,19 +40,20 @@ NUM_ENVS, HORIZON, MINIBATCHES, EPOCHS, LR, GAMMA, LAMBDA, CLIP, EVALS = 64, 32,
 HIDDEN = (64, 64)
 
 
-def ours_ppo(env_name: str, backend: str, steps: int, seed: int) -> dict:
+def ours_ppo(env_name: str, backend: str, steps: int, seed: int, lr: float = LR, normalize: bool = True) -> dict:
     return ours([
         f"env={env_name}", f"env.backend={backend}", f"num_envs={NUM_ENVS}", f"total_timesteps={steps}",
         f"eval.interval={steps // EVALS}", "eval.episodes=5", f"seed={seed}", "algo=ppo",
         f"algo.horizon={HORIZON}", f"algo.minibatch_size={NUM_ENVS * HORIZON // MINIBATCHES}",
-        f"algo.epochs={EPOCHS}", f"algo.lr={LR}", f"algo.gamma={GAMMA}", f"algo.gae_lambda={LAMBDA}",
+        f"algo.epochs={EPOCHS}", f"algo.lr={lr}", f"algo.gamma={GAMMA}", f"algo.gae_lambda={LAMBDA}",
         f"algo.clip={CLIP}", "algo.entropy_coef=0.0", "algo.value_coef=0.5", "algo.max_grad_norm=0.5",
-        "algo.target_kl=null", "algo.value_clip=null", "algo.normalize_obs=true", "algo.init_log_std=0.0",
+        "algo.target_kl=null", "algo.value_clip=null", f"algo.normalize_obs={str(normalize).lower()}",
+        "algo.init_log_std=0.0",
         f"algo.hidden_sizes=[{','.join(map(str, HIDDEN))}]", "algo.activation=tanh",
     ])
 
 
-def brax_matched(env_name: str, backend: str, steps: int, seed: int) -> dict:
+def brax_matched(env_name: str, backend: str, steps: int, seed: int, lr: float = LR, normalize: bool = True) -> dict:
     import flax.linen as nn
     from brax.training.agents.ppo import networks as ppo_networks
 
@@ -57,9 +63,9 @@ def brax_matched(env_name: str, backend: str, steps: int, seed: int) -> dict:
     )
     return brax_ppo(
         env_name, backend, steps, num_envs=NUM_ENVS, unroll_length=HORIZON, batch_size=NUM_ENVS // MINIBATCHES,
-        num_minibatches=MINIBATCHES, num_updates_per_batch=EPOCHS, learning_rate=LR, entropy_cost=0.0,
+        num_minibatches=MINIBATCHES, num_updates_per_batch=EPOCHS, learning_rate=lr, entropy_cost=0.0,
         discounting=GAMMA, gae_lambda=LAMBDA, clipping_epsilon=CLIP, vf_loss_coefficient=0.5, max_grad_norm=0.5,
-        normalize_advantage=True, normalize_observations=True, reward_scaling=1.0,
+        normalize_advantage=True, normalize_observations=normalize, reward_scaling=1.0,
         network_factory=network_factory, num_evals=EVALS + 1, num_eval_envs=5, deterministic_eval=True, seed=seed,
     )
 
@@ -70,18 +76,20 @@ def main():
     parser.add_argument("--envs", nargs="+", default=["hopper", "halfcheetah"])
     parser.add_argument("--seeds", nargs="+", type=int, default=[0])
     parser.add_argument("--backend", default="generalized")
+    parser.add_argument("--frozen", action="store_true", help="lr 1e-12, no obs normalisation: policies stay at init")
     args = parser.parse_args()
+    lr = 1e-12 if args.frozen else LR
     envs.enable_compilation_cache()
     unit = EVALS * NUM_ENVS * HORIZON  # whole rollouts in every evaluation interval, on both sides
     steps = math.ceil(args.steps / unit) * unit
     result = {"benchmark": "ppo", "backend": args.backend, "num_envs": NUM_ENVS, "horizon": HORIZON,
               "minibatches": MINIBATCHES, "epochs": EPOCHS, "hidden": list(HIDDEN), "steps": steps,
-              "seeds": args.seeds, "target_ratio": 1.0}
+              "seeds": args.seeds, "lr": lr, "normalize_obs": not args.frozen, "target_ratio": 1.0}
     for env_name in args.envs:
         runs = {"ours": [], "brax": []}
         for seed in args.seeds:
-            runs["ours"].append(ours_ppo(env_name, args.backend, steps, seed))
-            runs["brax"].append(brax_matched(env_name, args.backend, steps, seed))
+            runs["ours"].append(ours_ppo(env_name, args.backend, steps, seed, lr, normalize=not args.frozen))
+            runs["brax"].append(brax_matched(env_name, args.backend, steps, seed, lr, normalize=not args.frozen))
         result[env_name] = summarize(runs)
     print(json.dumps(result))
 
