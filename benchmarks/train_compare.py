@@ -3,7 +3,9 @@ trainer and one run of Brax's own SAC or PPO trainer, each reporting environment
 return it reached, and the per-env summary of several seeds.
 
 Throughput excludes compilation and evaluation: for us the chunks after the first (metrics.csv; for the off-policy
-algorithms the first holds the warm-up without updates), for Brax its own ``training/sps`` of the last epoch.
+algorithms the first holds the warm-up without updates), for Brax its epochs after the first (its own
+``training/sps`` per epoch; the first holds its compilation). Before session 3's last change Brax's figure was
+its last epoch alone, which favoured Brax whenever it sped up during a run.
 """
 
 import csv
@@ -67,7 +69,12 @@ def _brax_run(brax_train, env_name: str, backend: str, steps: int, **settings) -
         episode_length=1000, progress_fn=lambda step, metrics: progress.append((step, metrics)), **settings,
     )
     last = progress[-1][1]
-    return {"env_steps_per_s": float(last["training/sps"]), "final_return": float(last["eval/episode_reward"]),
+    sps = [float(m["training/sps"]) for _, m in progress if "training/sps" in m]
+    # Like ours: the rate over the epochs after the first (which holds Brax's compilation). Every epoch has the
+    # same number of steps, so the rate over them is the harmonic mean of their rates.
+    later = sps[1:] or sps
+    return {"env_steps_per_s": len(later) / sum(1 / rate for rate in later),
+            "final_return": float(last["eval/episode_reward"]),
             "curve": [(int(step), float(m["eval/episode_reward"])) for step, m in progress],
             # Brax's first epoch includes its compilation; its later epochs are comparable with our chunks.
             "steps_per_s_by_interval": [(int(step), float(m["training/sps"])) for step, m in progress
