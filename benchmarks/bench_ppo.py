@@ -24,7 +24,6 @@ reach (a Brax generalized step costs more in some states than in others). Return
 The budget is rounded up to whole evaluation intervals of whole rollouts (EVALS x 2048 steps), for both sides.
 """
 
-import argparse
 import functools
 import json
 import math
@@ -34,7 +33,7 @@ from pathlib import Path
 import envs
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from train_compare import brax_ppo, ours, summarize  # noqa: E402
+from train_compare import brax_ppo, compare, comparison_parser, ours  # noqa: E402
 
 NUM_ENVS, HORIZON, MINIBATCHES, EPOCHS, LR, GAMMA, LAMBDA, CLIP, EVALS = 64, 32, 8, 10, 3e-4, 0.99, 0.95, 0.2, 4
 HIDDEN = (64, 64)
@@ -71,11 +70,7 @@ def brax_matched(env_name: str, backend: str, steps: int, seed: int, lr: float =
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--steps", type=int, default=300_000)
-    parser.add_argument("--envs", nargs="+", default=["hopper", "halfcheetah"])
-    parser.add_argument("--seeds", nargs="+", type=int, default=[0])
-    parser.add_argument("--backend", default="generalized")
+    parser = comparison_parser(__doc__.split("\n")[0], default_steps=300_000)
     parser.add_argument("--frozen", action="store_true", help="lr 1e-12, no obs normalisation: policies stay at init")
     args = parser.parse_args()
     lr = 1e-12 if args.frozen else LR
@@ -85,12 +80,12 @@ def main():
     result = {"benchmark": "ppo", "backend": args.backend, "num_envs": NUM_ENVS, "horizon": HORIZON,
               "minibatches": MINIBATCHES, "epochs": EPOCHS, "hidden": list(HIDDEN), "steps": steps,
               "seeds": args.seeds, "lr": lr, "normalize_obs": not args.frozen, "target_ratio": 1.0}
-    for env_name in args.envs:
-        runs = {"ours": [], "brax": []}
-        for seed in args.seeds:
-            runs["ours"].append(ours_ppo(env_name, args.backend, steps, seed, lr, normalize=not args.frozen))
-            runs["brax"].append(brax_matched(env_name, args.backend, steps, seed, lr, normalize=not args.frozen))
-        result[env_name] = summarize(runs)
+    normalize = not args.frozen
+    result |= compare(
+        args.envs, args.seeds,
+        lambda env_name, seed: ours_ppo(env_name, args.backend, steps, seed, lr, normalize),
+        lambda env_name, seed: brax_matched(env_name, args.backend, steps, seed, lr, normalize),
+    )
     print(json.dumps(result))
 
 

@@ -14,7 +14,6 @@ the last evaluation at the same budget; per env the ratios ours / Brax (steps/s 
 steps, seeds 0-2 on a quiet machine (benchmarks/results/bench_sac.json): the three-seed run took 30 minutes.
 """
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -22,7 +21,7 @@ from pathlib import Path
 import envs
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from train_compare import brax_sac, ours, summarize  # noqa: E402
+from train_compare import brax_sac, compare, comparison_parser, ours  # noqa: E402
 
 NUM_ENVS, BATCH, LEARNING_STARTS, LR, GAMMA, TAU, EVALS = 64, 256, 10_240, 3e-4, 0.99, 0.005, 5
 ACTION_SIZE = {"hopper": 3, "halfcheetah": 6}
@@ -47,24 +46,18 @@ def brax_matched(env_name: str, backend: str, steps: int, seed: int) -> dict:
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--steps", type=int, default=200_000)
-    parser.add_argument("--envs", nargs="+", default=["hopper", "halfcheetah"])
-    parser.add_argument("--seeds", nargs="+", type=int, default=[0])
-    parser.add_argument("--backend", default="generalized")
+    parser = comparison_parser(__doc__.split("\n")[0], default_steps=200_000)
     parser.add_argument("--algo", default="sac", choices=["sac", "sussac"])
     args = parser.parse_args()
     envs.enable_compilation_cache()
     result = {"benchmark": "sac", "backend": args.backend, "num_envs": NUM_ENVS, "batch": BATCH,
               "updates_per_vector_step": 1, "steps": args.steps, "seeds": args.seeds, "algo": args.algo,
               "target_ratio": 1.0}
-    for env_name in args.envs:
-        runs = {"ours": [], "brax": []}
-        for seed in args.seeds:
-            runs["ours"].append(ours_sac(env_name, args.backend, args.steps, seed, args.algo))
-            runs["brax"].append(brax_matched(env_name, args.backend, args.steps, seed))
-        row = summarize(runs)
-        result[env_name] = row
+    result |= compare(
+        args.envs, args.seeds,
+        lambda env_name, seed: ours_sac(env_name, args.backend, args.steps, seed, args.algo),
+        lambda env_name, seed: brax_matched(env_name, args.backend, args.steps, seed),
+    )
     print(json.dumps(result))
 
 

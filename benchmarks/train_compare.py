@@ -8,6 +8,7 @@ algorithms the first holds the warm-up without updates), for Brax its epochs aft
 its last epoch alone, which favoured Brax whenever it sped up during a run.
 """
 
+import argparse
 import csv
 import tempfile
 from pathlib import Path
@@ -105,3 +106,26 @@ def summarize(runs: dict[str, list[dict]]) -> dict:
     row["steps_per_s_ratio_by_interval"] = [ours / brax for ours, brax in pairs]
     row["return_difference"] = row["ours"]["final_return_mean"] - row["brax"]["final_return_mean"]
     return row
+
+
+def comparison_parser(description: str, default_steps: int) -> argparse.ArgumentParser:
+    """The options every ours-vs-Brax benchmark takes: --steps, --envs, --seeds, --backend."""
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("--steps", type=int, default=default_steps)
+    parser.add_argument("--envs", nargs="+", default=["hopper", "halfcheetah"])
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0])
+    parser.add_argument("--backend", default="generalized")
+    return parser
+
+
+def compare(env_names: list[str], seeds: list[int], run_ours, run_brax) -> dict:
+    """Per env, every seed on both sides (``run_ours(env_name, seed)`` / ``run_brax(env_name, seed)``, ours first),
+    then :func:`summarize`: {env_name: row}."""
+    result = {}
+    for env_name in env_names:
+        runs = {"ours": [], "brax": []}
+        for seed in seeds:
+            runs["ours"].append(run_ours(env_name, seed))
+            runs["brax"].append(run_brax(env_name, seed))
+        result[env_name] = summarize(runs)
+    return result
