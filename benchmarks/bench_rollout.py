@@ -8,8 +8,9 @@ A Brax step's cost depends on the state it steps (contacts), so the raw step rep
 step executed (recorded in a first collect pass, clipped to [-1, 1] as the env does), from the same start: both sides
 simulate the same kind of motion. The raw step with zero actions, the measure of earlier sessions, is reported
 beside it, and so is our env layer's ``env.step`` (auto-reset included) on the same actions: the raw step never
-resets, so its fallen bodies keep touching the floor, and only the env layer steps the same states as collect. The machine is shared and noisy, so the timed calls alternate between the sides, ``--rounds`` times, and
-each side's best is kept.
+resets, so its fallen bodies keep touching the floor, and only the env layer steps the same states as collect.
+The machine is shared and noisy, so the timed calls alternate between the sides, ``--rounds`` times, and each
+side's best is kept.
 
     python benchmarks/bench_rollout.py [--env hopper] [--backend generalized] [--num-envs 64] [--steps 200]
 """
@@ -77,8 +78,13 @@ def main():
         return jax.lax.scan(lambda s, action: (env.step(s, action)[0], None), env_state, executed)[0]
 
     physics = state.env_state.physics
-    best = best_times({"raw": (raw, physics), "raw_zero": (raw_zero, physics), "env_layer": (env_layer, state.env_state),
-                       "collect": (collect, state)}, args.rounds)
+    sides = {
+        "raw": (raw, physics),
+        "raw_zero": (raw_zero, physics),
+        "env_layer": (env_layer, state.env_state),
+        "collect": (collect, state),
+    }
+    best = best_times(sides, args.rounds)
     env_steps = args.steps * env.num_envs
     print(json.dumps({
         "benchmark": "rollout", "env": env.name, "backend": env.backend, "num_envs": env.num_envs,
@@ -86,7 +92,8 @@ def main():
         "ratio": best["raw"] / best["collect"],
         "raw_zero_action_env_steps_per_s": env_steps / best["raw_zero"],
         "ratio_to_zero_action_raw": best["raw_zero"] / best["collect"],
-        "env_layer_env_steps_per_s": env_steps / best["env_layer"], "ratio_to_env_layer": best["env_layer"] / best["collect"],
+        "env_layer_env_steps_per_s": env_steps / best["env_layer"],
+        "ratio_to_env_layer": best["env_layer"] / best["collect"],
         "target_ratio": 0.85,
     }))
 
