@@ -5,7 +5,13 @@ sample (agent-step starts) + importance weights + advantages + actor and critic 
 
 The floor: the dense-matmul FLOPs an update must do when only s_0 / a_0 carry gradients (forward of the actor at
 n observations, the critic at n + 1, and one backward pass of each at s_0), divided by this machine's dense float32
-matmul rate measured in the same run. Prints one JSON line.
+matmul rate measured in the same run.
+
+Beside it, the network arithmetic alone: the same actor and critic evaluations the update does (vjp at s_0 with its
+backward, plain forwards at the other observations; tanh included), with nothing else: no sampling, no losses, no
+Adam. That is what XLA's CPU matmuls and activations need at these shapes, a lower bound on the whole update as
+XLA compiles it; if it is already above 1.5x the floor, no change to the update can meet the target here.
+Prints one JSON line.
 
     python benchmarks/bench_update.py [--iters 200]
 """
@@ -120,6 +126,40 @@ def time_update(n: int, iters: int, obs_dim: int = OBS_DIM, action_dim: int = AC
     return {"update_ms": 1e3 * best / iters, "floor_gflop": update_floor_flops(n, BATCH, obs_dim, action_dim) / 1e9}
 
 
+def time_networks(n: int, iters: int, obs_dim: int = OBS_DIM, action_dim: int = ACTION_DIM) -> float:
+    """Best-of-5 milliseconds of the update's network evaluations alone (see the module docstring).
+
+    Per iteration: actor vjp at [B] s_0 and forward at [B, n - 1] later observations; critic vjp at [B] s_0 and
+    forward at [B, n] (the later observations and the bootstrap one); the two backwards with unit cotangents.
+    """
+    spec = types.SimpleNamespace(action_size=action_dim, num_envs=1)
+    agent = make_acer(spec, AcerConfig(n=n, batch_size=BATCH, hidden_sizes=HIDDEN))
+    keys = jax.random.split(jax.random.PRNGKey(5), 3)
+    obs = jax.random.normal(keys[0], (BATCH, n + 1, obs_dim))
+    params = (agent.actor.init(keys[1], obs[:1, 0]), agent.critic.init(keys[2], obs[:1, 0]))
+
+    def evaluate(carry, _):
+        actor_params, critic_params = carry
+        mean, actor_vjp = jax.vjp(lambda p: agent.actor.apply(p, obs[:, 0]), actor_params)
+        later_means = agent.actor.apply(actor_params, obs[:, 1:n])
+        value, critic_vjp = jax.vjp(lambda p: agent.critic.apply(p, obs[:, 0]), critic_params)
+        later_values = agent.critic.apply(critic_params, obs[:, 1:])
+        # The cotangents depend on every forward, so none of them is dead code.
+        (actor_grads,) = actor_vjp(jnp.ones_like(mean) + 1e-9 * jnp.sum(later_means))
+        (critic_grads,) = critic_vjp(jnp.ones_like(value) + 1e-9 * jnp.sum(later_values))
+        step = lambda p, g: p - 1e-9 * g  # noqa: E731  (keeps the parameters moving, as updates do)
+        return (jax.tree.map(step, actor_params, actor_grads), jax.tree.map(step, critic_params, critic_grads)), None
+
+    compiled = jax.jit(lambda c: jax.lax.scan(evaluate, c, None, length=iters)[0]).lower(params).compile()
+    params = jax.block_until_ready(compiled(params))
+    best = float("inf")
+    for _ in range(5):
+        start = time.perf_counter()
+        params = jax.block_until_ready(compiled(params))
+        best = min(best, time.perf_counter() - start)
+    return 1e3 * best / iters
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--iters", type=int, default=200)
@@ -130,7 +170,14 @@ def main():
     for n in (4, 8):
         timing = time_update(n, args.iters)
         floor_ms = 1e3 * timing["floor_gflop"] * 1e9 / rate
-        result[f"n{n}"] = {**timing, "floor_ms": floor_ms, "ratio_to_floor": timing["update_ms"] / floor_ms}
+        networks_ms = time_networks(n, args.iters)
+        result[f"n{n}"] = {
+            **timing,
+            "floor_ms": floor_ms,
+            "ratio_to_floor": timing["update_ms"] / floor_ms,
+            "networks_only_ms": networks_ms,
+            "networks_only_ratio_to_floor": networks_ms / floor_ms,
+        }
     result["target_ratio_to_floor"] = 1.5
     print(json.dumps(result))
 
