@@ -106,23 +106,30 @@ def filled_state(agent, obs_dim: int, action_dim: int, capacity: int = 20_000) -
     )
 
 
+def update_agent(n: int, action_dim: int):
+    """SusACER at the benchmark's shapes; the update needs no environment, only its action size."""
+    spec = types.SimpleNamespace(action_size=action_dim, num_envs=1)
+    return make_acer(spec, AcerConfig(n=n, batch_size=BATCH, hidden_sizes=HIDDEN))
+
+
+def best_scan_seconds(body, carry, iters: int, repeats: int = 5) -> float:
+    """Best of ``repeats`` wall times (s) of a jitted ``lax.scan(body, carry, length=iters)``, each call continuing
+    from the last one's carry (compiled and run once first)."""
+    compiled = jax.jit(lambda c: jax.lax.scan(body, c, None, length=iters)[0]).lower(carry).compile()
+    carry = jax.block_until_ready(compiled(carry))
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        carry = jax.block_until_ready(compiled(carry))
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
 def time_update(n: int, iters: int, obs_dim: int = OBS_DIM, action_dim: int = ACTION_DIM) -> dict:
     """Best-of-5 milliseconds per update (a scan of ``iters`` updates) and the update's floor GFLOP."""
-    spec = types.SimpleNamespace(action_size=action_dim, num_envs=1)  # the update needs no environment
-    agent = make_acer(spec, AcerConfig(n=n, batch_size=BATCH, hidden_sizes=HIDDEN))
+    agent = update_agent(n, action_dim)
     state = filled_state(agent, obs_dim, action_dim)
-
-    @jax.jit
-    def many_updates(state):
-        return jax.lax.scan(lambda s, _: agent.update(s), state, None, length=iters)[0]
-
-    compiled = many_updates.lower(state).compile()
-    state = jax.block_until_ready(compiled(state))
-    best = float("inf")
-    for _ in range(5):
-        start = time.perf_counter()
-        state = jax.block_until_ready(compiled(state))
-        best = min(best, time.perf_counter() - start)
+    best = best_scan_seconds(lambda s, _: agent.update(s), state, iters)
     return {"update_ms": 1e3 * best / iters, "floor_gflop": update_floor_flops(n, BATCH, obs_dim, action_dim) / 1e9}
 
 
@@ -132,8 +139,7 @@ def time_networks(n: int, iters: int, obs_dim: int = OBS_DIM, action_dim: int = 
     Per iteration: actor vjp at [B] s_0 and forward at [B, n - 1] later observations; critic vjp at [B] s_0 and
     forward at [B, n] (the later observations and the bootstrap one); the two backwards with unit cotangents.
     """
-    spec = types.SimpleNamespace(action_size=action_dim, num_envs=1)
-    agent = make_acer(spec, AcerConfig(n=n, batch_size=BATCH, hidden_sizes=HIDDEN))
+    agent = update_agent(n, action_dim)
     keys = jax.random.split(jax.random.PRNGKey(5), 3)
     obs = jax.random.normal(keys[0], (BATCH, n + 1, obs_dim))
     params = (agent.actor.init(keys[1], obs[:1, 0]), agent.critic.init(keys[2], obs[:1, 0]))
@@ -150,14 +156,7 @@ def time_networks(n: int, iters: int, obs_dim: int = OBS_DIM, action_dim: int = 
         step = lambda p, g: p - 1e-9 * g  # noqa: E731  (keeps the parameters moving, as updates do)
         return (jax.tree.map(step, actor_params, actor_grads), jax.tree.map(step, critic_params, critic_grads)), None
 
-    compiled = jax.jit(lambda c: jax.lax.scan(evaluate, c, None, length=iters)[0]).lower(params).compile()
-    params = jax.block_until_ready(compiled(params))
-    best = float("inf")
-    for _ in range(5):
-        start = time.perf_counter()
-        params = jax.block_until_ready(compiled(params))
-        best = min(best, time.perf_counter() - start)
-    return 1e3 * best / iters
+    return 1e3 * best_scan_seconds(evaluate, params, iters) / iters
 
 
 def main():
