@@ -22,6 +22,7 @@ from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
+from measure import cpu_description, interleaved_seconds
 
 import envs
 from susacer_jax.algos.acer import AcerConfig, make_acer, make_hyper
@@ -31,13 +32,17 @@ def best_times(functions: dict[str, tuple[Callable, object]], rounds: int) -> di
     """Best wall time (s) of each ``fn(arg)``, the calls alternating between the functions ``rounds`` times."""
     for fn, arg in functions.values():
         jax.block_until_ready(fn(arg))  # compile and warm up
-    best = dict.fromkeys(functions, float("inf"))
-    for _ in range(rounds):
-        for name, (fn, arg) in functions.items():
+
+    def timer(fn, arg) -> Callable[[], float]:
+        def run() -> float:
             start = time.perf_counter()
             jax.block_until_ready(fn(arg))
-            best[name] = min(best[name], time.perf_counter() - start)
-    return best
+            return time.perf_counter() - start
+
+        return run
+
+    timers = {name: timer(fn, arg) for name, (fn, arg) in functions.items()}
+    return {name: min(seconds) for name, seconds in interleaved_seconds(timers, rounds).items()}
 
 
 def main():
@@ -87,7 +92,8 @@ def main():
     best = best_times(sides, args.rounds)
     env_steps = args.steps * env.num_envs
     print(json.dumps({
-        "benchmark": "rollout", "env": env.name, "backend": env.backend, "num_envs": env.num_envs,
+        "benchmark": "rollout", "cpu": cpu_description(),
+        "env": env.name, "backend": env.backend, "num_envs": env.num_envs,
         "raw_env_steps_per_s": env_steps / best["raw"], "collect_env_steps_per_s": env_steps / best["collect"],
         "ratio": best["raw"] / best["collect"],
         "raw_zero_action_env_steps_per_s": env_steps / best["raw_zero"],

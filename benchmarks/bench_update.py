@@ -11,9 +11,13 @@ Beside it, the network arithmetic alone: the same actor and critic evaluations t
 backward, plain forwards at the other observations; tanh included), with nothing else: no sampling, no losses, no
 Adam. That is what XLA's CPU matmuls and activations need at these shapes, a lower bound on the whole update as
 XLA compiles it; if it is already above 1.5x the floor, no change to the update can meet the target here.
+
+The matmul chain, the updates and the networks alone are timed in alternating rounds (the order rotating), so the
+floor and the update sample the same stretch of this shared, noisy machine. Reported: best against best
+(``ratio_to_floor``) and the median over rounds of each round's time against that round's floor (``*_median``).
 Prints one JSON line.
 
-    python benchmarks/bench_update.py [--iters 200]
+    python benchmarks/bench_update.py [--iters 100] [--rounds 10]
 """
 
 import argparse
@@ -24,6 +28,7 @@ import types
 import jax
 import jax.numpy as jnp
 import numpy as np
+from measure import cpu_description, interleaved_seconds
 
 from susacer_jax import replay as replay_lib
 from susacer_jax.algos.acer import AcerConfig, TrainState, make_acer, make_hyper
@@ -52,21 +57,25 @@ def update_floor_flops(n: int, batch: int, obs_dim: int = OBS_DIM, action_dim: i
     return total
 
 
-def matmul_rate(size: int = 1024, iters: int = 20) -> float:
-    """Dense float32 matmul FLOP/s of this machine (a chain of size x size matmuls inside one jit)."""
+def matmul_timer(size: int = 1024, iters: int = 20):
+    """A compiled chain of ``iters`` dense float32 size x size matmuls: returns (run, flops); ``run()`` times one
+    call in seconds."""
     a = jax.random.normal(jax.random.PRNGKey(0), (size, size)) / np.sqrt(size)
-
-    @jax.jit
-    def chain(x):
-        return jax.lax.fori_loop(0, iters, lambda _, y: y @ a, x)
-
+    chain = jax.jit(lambda x: jax.lax.fori_loop(0, iters, lambda _, y: y @ a, x)).lower(a).compile()
     chain(a).block_until_ready()
-    best = float("inf")
-    for _ in range(5):
+
+    def run() -> float:
         start = time.perf_counter()
         chain(a).block_until_ready()
-        best = min(best, time.perf_counter() - start)
-    return 2 * size**3 * iters / best
+        return time.perf_counter() - start
+
+    return run, 2 * size**3 * iters
+
+
+def matmul_rate(size: int = 1024, iters: int = 20, repeats: int = 5) -> float:
+    """Dense float32 matmul FLOP/s of this machine: the best of ``repeats`` timings of :func:`matmul_timer`."""
+    run, flops = matmul_timer(size, iters)
+    return flops / min(run() for _ in range(repeats))
 
 
 def filled_state(agent, obs_dim: int, action_dim: int, capacity: int = 20_000) -> TrainState:
@@ -112,29 +121,34 @@ def update_agent(n: int, action_dim: int):
     return make_acer(spec, AcerConfig(n=n, batch_size=BATCH, hidden_sizes=HIDDEN))
 
 
-def best_scan_seconds(body, carry, iters: int, repeats: int = 5) -> float:
-    """Best of ``repeats`` wall times (s) of a jitted ``lax.scan(body, carry, length=iters)``, each call continuing
-    from the last one's carry (compiled and run once first)."""
+def scan_timer(body, carry, iters: int):
+    """A jitted ``lax.scan(body, carry, length=iters)``, compiled and run once: returns ``run``, which times one
+    call in seconds, each call continuing from the last one's carry."""
     compiled = jax.jit(lambda c: jax.lax.scan(body, c, None, length=iters)[0]).lower(carry).compile()
-    carry = jax.block_until_ready(compiled(carry))
-    best = float("inf")
-    for _ in range(repeats):
+    state = {"carry": jax.block_until_ready(compiled(carry))}
+
+    def run() -> float:
         start = time.perf_counter()
-        carry = jax.block_until_ready(compiled(carry))
-        best = min(best, time.perf_counter() - start)
-    return best
+        state["carry"] = jax.block_until_ready(compiled(state["carry"]))
+        return time.perf_counter() - start
+
+    return run
 
 
-def time_update(n: int, iters: int, obs_dim: int = OBS_DIM, action_dim: int = ACTION_DIM) -> dict:
-    """Best-of-5 milliseconds per update (a scan of ``iters`` updates) and the update's floor GFLOP."""
+def best_scan_seconds(body, carry, iters: int, repeats: int = 5) -> float:
+    """Best of ``repeats`` wall times (s) of :func:`scan_timer`'s scan."""
+    run = scan_timer(body, carry, iters)
+    return min(run() for _ in range(repeats))
+
+
+def update_scan(n: int, obs_dim: int = OBS_DIM, action_dim: int = ACTION_DIM):
+    """(body, carry) of a scan of SusACER updates on a filled buffer."""
     agent = update_agent(n, action_dim)
-    state = filled_state(agent, obs_dim, action_dim)
-    best = best_scan_seconds(lambda s, _: agent.update(s), state, iters)
-    return {"update_ms": 1e3 * best / iters, "floor_gflop": update_floor_flops(n, BATCH, obs_dim, action_dim) / 1e9}
+    return (lambda s, _: agent.update(s)), filled_state(agent, obs_dim, action_dim)
 
 
-def time_networks(n: int, iters: int, obs_dim: int = OBS_DIM, action_dim: int = ACTION_DIM) -> float:
-    """Best-of-5 milliseconds of the update's network evaluations alone (see the module docstring).
+def networks_scan(n: int, obs_dim: int = OBS_DIM, action_dim: int = ACTION_DIM):
+    """(body, carry) of a scan of the update's network evaluations alone (see the module docstring).
 
     Per iteration: actor vjp at [B] s_0 and forward at [B, n - 1] later observations; critic vjp at [B] s_0 and
     forward at [B, n] (the later observations and the bootstrap one); the two backwards with unit cotangents.
@@ -156,26 +170,45 @@ def time_networks(n: int, iters: int, obs_dim: int = OBS_DIM, action_dim: int = 
         step = lambda p, g: p - 1e-9 * g  # noqa: E731  (keeps the parameters moving, as updates do)
         return (jax.tree.map(step, actor_params, actor_grads), jax.tree.map(step, critic_params, critic_grads)), None
 
-    return 1e3 * best_scan_seconds(evaluate, params, iters) / iters
+    return evaluate, params
+
+
+def time_update(n: int, iters: int, obs_dim: int = OBS_DIM, action_dim: int = ACTION_DIM) -> dict:
+    """Best-of-5 milliseconds per update (a scan of ``iters`` updates) and the update's floor GFLOP."""
+    best = best_scan_seconds(*update_scan(n, obs_dim, action_dim), iters)
+    return {"update_ms": 1e3 * best / iters, "floor_gflop": update_floor_flops(n, BATCH, obs_dim, action_dim) / 1e9}
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--iters", type=int, default=200)
+    parser.add_argument("--iters", type=int, default=100)
+    parser.add_argument("--rounds", type=int, default=10)
     args = parser.parse_args()
-    rate = matmul_rate()
-    result = {"benchmark": "update", "batch": BATCH, "obs_dim": OBS_DIM, "action_dim": ACTION_DIM,
-              "hidden": list(HIDDEN), "matmul_gflops": rate / 1e9}
+    matmul, matmul_flops = matmul_timer()
+    timers = {"matmul": matmul}
     for n in (4, 8):
-        timing = time_update(n, args.iters)
-        floor_ms = 1e3 * timing["floor_gflop"] * 1e9 / rate
-        networks_ms = time_networks(n, args.iters)
+        timers[f"n{n}_update"] = scan_timer(*update_scan(n), args.iters)
+        timers[f"n{n}_networks"] = scan_timer(*networks_scan(n), args.iters)
+    seconds = {name: np.array(s) for name, s in interleaved_seconds(timers, args.rounds).items()}
+    rate = matmul_flops / seconds["matmul"].min()
+    round_rates = matmul_flops / seconds["matmul"]  # [rounds] the matmul rate of each round
+    result = {"benchmark": "update", "batch": BATCH, "obs_dim": OBS_DIM, "action_dim": ACTION_DIM,
+              "hidden": list(HIDDEN), "cpu": cpu_description(), "rounds": args.rounds, "matmul_gflops": rate / 1e9,
+              "matmul_gflops_median": float(np.median(round_rates)) / 1e9}
+    for n in (4, 8):
+        floor_flops = update_floor_flops(n, BATCH)
+        update_s, networks_s = seconds[f"n{n}_update"] / args.iters, seconds[f"n{n}_networks"] / args.iters
+        floor_ms = 1e3 * floor_flops / rate
         result[f"n{n}"] = {
-            **timing,
+            "update_ms": 1e3 * update_s.min(),
+            "floor_gflop": floor_flops / 1e9,
             "floor_ms": floor_ms,
-            "ratio_to_floor": timing["update_ms"] / floor_ms,
-            "networks_only_ms": networks_ms,
-            "networks_only_ratio_to_floor": networks_ms / floor_ms,
+            "ratio_to_floor": 1e3 * update_s.min() / floor_ms,  # best against best
+            # each round's update against the same round's floor: the spread shows the machine's noise
+            "ratio_to_floor_median": float(np.median(update_s * round_rates / floor_flops)),
+            "networks_only_ms": 1e3 * networks_s.min(),
+            "networks_only_ratio_to_floor": 1e3 * networks_s.min() / floor_ms,
+            "networks_only_ratio_to_floor_median": float(np.median(networks_s * round_rates / floor_flops)),
         }
     result["target_ratio_to_floor"] = 1.5
     print(json.dumps(result))

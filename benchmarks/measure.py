@@ -1,0 +1,34 @@
+"""What the benchmarks share: timing several things side by side on a noisy machine, and naming the CPU.
+
+The machine is shared: absolute times drift during a run, so figures that are compared are timed in alternating
+rounds; and the lent machines differ between sessions (some have AMX), so each JSON line names its CPU.
+"""
+
+from collections.abc import Callable
+from pathlib import Path
+
+
+def interleaved_seconds(timers: dict[str, Callable[[], float]], rounds: int) -> dict[str, list[float]]:
+    """Each timer (a call that times one run of something, in seconds) called once per round for ``rounds``
+    rounds, the order rotating every round, so that every figure samples the same stretch of the machine:
+    {name: [seconds of each round]}."""
+    names = list(timers)
+    seconds = {name: [] for name in names}
+    for r in range(rounds):
+        for name in names[r % len(names):] + names[: r % len(names)]:
+            seconds[name].append(timers[name]())
+    return seconds
+
+
+def cpu_description() -> str:
+    """"<model name>, <cores> cores, <vector extensions>" from /proc/cpuinfo ("unknown" where it is missing)."""
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return "unknown"
+    fields = dict(line.split(":", 1) for line in text.splitlines() if ":" in line)
+    fields = {key.strip(): value.strip() for key, value in fields.items()}
+    flags = set(fields.get("flags", "").split())
+    extensions = [name for name in ("avx2", "avx512f", "amx_tile") if name in flags]
+    cores = text.count("processor\t:")
+    return f"{fields.get('model name', 'unknown')}, {cores} cores, {'/'.join(extensions) or 'no avx2'}"

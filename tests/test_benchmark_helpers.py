@@ -1,0 +1,36 @@
+"""The benchmarks' own arithmetic: the update's FLOP floor (worked out by hand) and the interleaved timing order."""
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+from bench_update import update_floor_flops  # noqa: E402
+from measure import interleaved_seconds  # noqa: E402
+
+
+def test_update_floor_flops_by_hand():
+    # Actor 28-256-256-8: forward 2 * (28*256 + 256*256 + 256*8) = 149504; backward twice that minus the first
+    # layer's input gradient 2 * 28*256 = 14336: 284672. Critic 28-256-256-1: forward 2 * (7168 + 65536 + 256) =
+    # 145920; backward 291840 - 14336 = 277504. n = 4: actor 4 forwards + 1 backward, critic 5 + 1.
+    per_trajectory = (4 * 149504 + 284672) + (5 * 145920 + 277504)
+    assert per_trajectory == 1_889_792
+    assert update_floor_flops(4, batch=256, obs_dim=28, action_dim=8) == 256 * per_trajectory
+    # n = 1: one actor forward, two critic forwards (s_0 and the bootstrap observation).
+    assert update_floor_flops(1, batch=3, obs_dim=28, action_dim=8) == 3 * (149504 + 284672 + 2 * 145920 + 277504)
+
+
+def test_interleaved_seconds_rotates_the_order_and_keeps_every_round():
+    calls = []
+
+    def timer(name, seconds):
+        def run():
+            calls.append(name)
+            return seconds
+
+        return run
+
+    timers = {"a": timer("a", 1.0), "b": timer("b", 2.0), "c": timer("c", 3.0)}
+    seconds = interleaved_seconds(timers, rounds=4)
+    assert calls == ["a", "b", "c", "b", "c", "a", "c", "a", "b", "a", "b", "c"]
+    assert seconds == {"a": [1.0] * 4, "b": [2.0] * 4, "c": [3.0] * 4}
