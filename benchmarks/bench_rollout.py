@@ -17,12 +17,11 @@ side's best is kept.
 
 import argparse
 import json
-import time
 from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
-from measure import cpu_description, interleaved_seconds
+from measure import cpu_description, interleaved_seconds, stopwatch
 
 import envs
 from susacer_jax.algos.acer import AcerConfig, make_acer, make_hyper
@@ -33,15 +32,9 @@ def best_times(functions: dict[str, tuple[Callable, object]], rounds: int) -> di
     for fn, arg in functions.values():
         jax.block_until_ready(fn(arg))  # compile and warm up
 
-    def timer(fn, arg) -> Callable[[], float]:
-        def run() -> float:
-            start = time.perf_counter()
-            jax.block_until_ready(fn(arg))
-            return time.perf_counter() - start
-
-        return run
-
-    timers = {name: timer(fn, arg) for name, (fn, arg) in functions.items()}
+    timers = {
+        name: stopwatch(lambda fn=fn, arg=arg: jax.block_until_ready(fn(arg))) for name, (fn, arg) in functions.items()
+    }
     return {name: min(seconds) for name, seconds in interleaved_seconds(timers, rounds).items()}
 
 

@@ -22,13 +22,12 @@ Prints one JSON line.
 
 import argparse
 import json
-import time
 import types
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from measure import cpu_description, interleaved_seconds
+from measure import cpu_description, interleaved_seconds, stopwatch
 
 from susacer_jax import replay as replay_lib
 from susacer_jax.algos.acer import AcerConfig, TrainState, make_acer, make_hyper
@@ -63,19 +62,7 @@ def matmul_timer(size: int = 1024, iters: int = 20):
     a = jax.random.normal(jax.random.PRNGKey(0), (size, size)) / np.sqrt(size)
     chain = jax.jit(lambda x: jax.lax.fori_loop(0, iters, lambda _, y: y @ a, x)).lower(a).compile()
     chain(a).block_until_ready()
-
-    def run() -> float:
-        start = time.perf_counter()
-        chain(a).block_until_ready()
-        return time.perf_counter() - start
-
-    return run, 2 * size**3 * iters
-
-
-def matmul_rate(size: int = 1024, iters: int = 20, repeats: int = 5) -> float:
-    """Dense float32 matmul FLOP/s of this machine: the best of ``repeats`` timings of :func:`matmul_timer`."""
-    run, flops = matmul_timer(size, iters)
-    return flops / min(run() for _ in range(repeats))
+    return stopwatch(lambda: chain(a).block_until_ready()), 2 * size**3 * iters
 
 
 def filled_state(agent, obs_dim: int, action_dim: int, capacity: int = 20_000) -> TrainState:
@@ -127,12 +114,10 @@ def scan_timer(body, carry, iters: int):
     compiled = jax.jit(lambda c: jax.lax.scan(body, c, None, length=iters)[0]).lower(carry).compile()
     state = {"carry": jax.block_until_ready(compiled(carry))}
 
-    def run() -> float:
-        start = time.perf_counter()
+    def step():
         state["carry"] = jax.block_until_ready(compiled(state["carry"]))
-        return time.perf_counter() - start
 
-    return run
+    return stopwatch(step)
 
 
 def best_scan_seconds(body, carry, iters: int, repeats: int = 5) -> float:

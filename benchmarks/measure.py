@@ -4,8 +4,21 @@ The machine is shared: absolute times drift during a run, so figures that are co
 rounds; and the lent machines differ between sessions (some have AMX), so each JSON line names its CPU.
 """
 
+import time
 from collections.abc import Callable
 from pathlib import Path
+
+
+def stopwatch(call: Callable[[], object]) -> Callable[[], float]:
+    """A timer for :func:`interleaved_seconds`: each call runs ``call()`` (which must block until its work is
+    done) and returns its wall time in seconds."""
+
+    def run() -> float:
+        start = time.perf_counter()
+        call()
+        return time.perf_counter() - start
+
+    return run
 
 
 def interleaved_seconds(timers: dict[str, Callable[[], float]], rounds: int) -> dict[str, list[float]]:
