@@ -32,6 +32,21 @@ def load_brax_env(name: str, backend: str) -> Any:
     return brax.envs.get_environment(name, backend=backend)
 
 
+@functools.cache
+def jitted_physics(name: str, backend: str) -> tuple[Any, Any]:
+    """(reset, step) of the bare Brax env (name, backend), each wrapped in `jax.jit` once per process.
+
+    Tracing Brax's physics in Python is most of what it costs to build a training program (inverted_pendulum,
+    generalized: about 1 s per trace of `reset` on 2 CPU cores, and a program traces it several times: the
+    shape probe, the initial reset, the reset pool, the evaluator). JAX caches the trace of a jitted function
+    by its abstract arguments, so every VecEnv and every program of one process that steps this env (any
+    num_envs: vmap batches the cached trace) traces the physics once. Inside an outer jit the inner call is
+    inlined by XLA, so the compiled program is the same.
+    """
+    brax_env = load_brax_env(name, backend)
+    return jax.jit(brax_env.reset), jax.jit(brax_env.step)
+
+
 def _split_per_env(keys: jax.Array) -> tuple[jax.Array, jax.Array]:
     """[num_envs] keys -> ([num_envs] keys to carry, [num_envs] keys to use now)."""
     pairs = jax.vmap(jax.random.split)(keys)  # [num_envs, 2] keys
@@ -76,18 +91,19 @@ def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, re
     if reset_mode not in RESET_MODES:
         raise ValueError(f"reset_mode={reset_mode!r} is not one of: {', '.join(RESET_MODES)}")
     brax_env = load_brax_env(name, backend)
+    physics_reset, physics_step = jitted_physics(name, backend)
 
     # Brax's `env.observation_size` runs `reset` op by op, compiling each of its hundreds of tiny ops
     # separately: 11 s (inverted_pendulum) to 51 s (ant, mjx) on this CPU. Tracing it costs ~1 s.
-    physics_spec = jax.eval_shape(brax_env.reset, jax.random.PRNGKey(0))
+    physics_spec = jax.eval_shape(physics_reset, jax.random.PRNGKey(0))
     obs_size = physics_spec.obs.shape[-1]
     action_size = brax_env.action_size
     dt = float(brax_env.dt)
     # Brax envs take actions in [-1, 1] and scale them to the actuator ranges themselves.
     action_low, action_high = -1.0, 1.0
 
-    batched_reset = jax.vmap(brax_env.reset)  # keys [num_envs] -> physics [num_envs, ...]
-    batched_step = jax.vmap(brax_env.step)  # physics [num_envs, ...], action [num_envs, act] -> physics
+    batched_reset = jax.vmap(physics_reset)  # keys [num_envs] -> physics [num_envs, ...]
+    batched_step = jax.vmap(physics_step)  # physics [num_envs, ...], action [num_envs, act] -> physics
 
     def pin_dtypes(physics: Any) -> Any:
         # Some envs return Python floats after a step (inverted_pendulum: reward=1.0), which vmap turns
