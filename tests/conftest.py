@@ -1,5 +1,7 @@
-"""Shared test helpers: a tiny training config composed through Hydra, and JAX's persistent compile cache."""
+"""Shared test helpers: a tiny training config composed through Hydra, JAX's persistent compile cache, and XLA's
+optimisation level for the default (fast) run."""
 
+import os
 from pathlib import Path
 
 import pytest
@@ -30,6 +32,21 @@ TINY = [
 def compose_config(*overrides: str):
     with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
         return compose("config", overrides=list(overrides))
+
+
+# Compiled with LLVM's optimisation off, a tiny run's programs compile ~20% faster and run ~4-5x slower. The default
+# run's budgets are tiny, so compiling dominates it: on a 2-core AVX-512 Xeon it took 12:36 from an empty cache
+# with this flag and 15:09 without (7:03 and 6:45 with a warm cache). The slow tests train for real and keep XLA's
+# default. Only the XLA backend's code generation changes, never what a program computes; the flag is part of the
+# compilation cache's key, so these programs never mix with the default ones.
+FAST_RUN_XLA_FLAG = "--xla_backend_optimization_level=0"
+
+
+def pytest_configure(config):
+    # Before any test runs, so before JAX starts its backend (XLA reads XLA_FLAGS then); CLI subprocesses inherit it.
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "not slow" in (config.option.markexpr or "") and "xla_backend_optimization_level" not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} {FAST_RUN_XLA_FLAG}".strip()
 
 
 @pytest.fixture(scope="session", autouse=True)
