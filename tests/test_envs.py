@@ -216,3 +216,24 @@ def test_enable_compilation_cache(tmp_path, monkeypatch):
 
         jax.config.update("jax_compilation_cache_dir", previous)
         compilation_cache.reset_cache()
+
+
+def test_physics_is_traced_once_for_every_vec_env_and_program(monkeypatch):
+    """Programs built on any VecEnv of one Brax env (any num_envs) reuse one trace of its physics: tracing Brax in
+    Python is most of the time it takes to build a training program."""
+    from brax.generalized import pipeline
+
+    traces = []
+    original_init = pipeline.init
+    monkeypatch.setattr(pipeline, "init", lambda *args, **kwargs: traces.append(1) or original_init(*args, **kwargs))
+    bare = brax_env.load_brax_env("inverted_pendulum", "generalized")
+    jax.eval_shape(bare.reset, jax.random.PRNGKey(0))
+    assert len(traces) == 1  # the counter sees a trace of the bare physics
+
+    first = brax_env.make_vec_env("inverted_pendulum", "generalized", 5, 100)
+    jax.jit(first.reset).lower(jax.random.PRNGKey(0))  # traces the shared jitted physics, unless an earlier test did
+    traced = len(traces)
+    second = brax_env.make_vec_env("inverted_pendulum", "generalized", 7, 100)
+    state = jax.eval_shape(second.reset, jax.random.PRNGKey(0))
+    jax.jit(second.step).lower(state, jnp.zeros((7, second.action_size), jnp.float32))  # the pool reset calls init
+    assert len(traces) == traced
