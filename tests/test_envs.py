@@ -227,7 +227,7 @@ def test_physics_is_traced_once_for_every_vec_env_and_program(monkeypatch):
     original_init = pipeline.init
     monkeypatch.setattr(pipeline, "init", lambda *args, **kwargs: traces.append(1) or original_init(*args, **kwargs))
     bare = brax_env.load_brax_env("inverted_pendulum", "generalized")
-    jax.eval_shape(bare.reset, jax.random.PRNGKey(0))
+    jax.eval_shape(lambda key: bare.reset(key), jax.random.PRNGKey(0))  # a new function: JAX has no trace of it
     assert len(traces) == 1  # the counter sees a trace of the bare physics
 
     first = brax_env.make_vec_env("inverted_pendulum", "generalized", 5, 100)
