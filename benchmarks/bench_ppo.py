@@ -14,14 +14,16 @@ observation normaliser does not clip, ours clips normalised observations to +-10
 learning (compile and evaluation excluded) and the return of the last evaluation at the same budget; per env the
 ratio ours / Brax of steps/s (target >= 1) and the difference of returns. Prints one JSON line.
 
-    python benchmarks/bench_ppo.py [--steps 300000] [--envs hopper halfcheetah] [--seeds 0 1 2] [--frozen]
+    python benchmarks/bench_ppo.py [--steps 300000] [--envs hopper halfcheetah] [--seeds 0 1 2] [--frozen] [--evals 4]
 
 --frozen sets both learning rates to 1e-12 and turns observation normalisation off (a changing normaliser would
 change a frozen network's actions), so both policies stay at their initialisation and both trainers step
 statistically the same states: the steps/s ratio then compares the trainers alone, not the states their policies
 reach (a Brax generalized step costs more in some states than in others). Returns are meaningless then.
 
-The budget is rounded up to whole evaluation intervals of whole rollouts (EVALS x 2048 steps), for both sides.
+--evals sets the number of evaluation intervals (default 4): each is one epoch of Brax's trainer and one chunk of
+ours, so more of them show how each side's rate moves during a run. The budget is rounded up to whole evaluation
+intervals of whole rollouts (evals x 2048 steps), for both sides.
 """
 
 import functools
@@ -33,16 +35,18 @@ from pathlib import Path
 import envs
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from measure import cpu_description  # noqa: E402
 from train_compare import brax_ppo, compare, comparison_parser, ours  # noqa: E402
 
 NUM_ENVS, HORIZON, MINIBATCHES, EPOCHS, LR, GAMMA, LAMBDA, CLIP, EVALS = 64, 32, 8, 10, 3e-4, 0.99, 0.95, 0.2, 4
 HIDDEN = (64, 64)
 
 
-def ours_ppo(env_name: str, backend: str, steps: int, seed: int, lr: float = LR, normalize: bool = True) -> dict:
+def ours_ppo(env_name: str, backend: str, steps: int, seed: int, lr: float = LR, normalize: bool = True,
+             evals: int = EVALS) -> dict:
     return ours([
         f"env={env_name}", f"env.backend={backend}", f"num_envs={NUM_ENVS}", f"total_timesteps={steps}",
-        f"eval.interval={steps // EVALS}", "eval.episodes=5", f"seed={seed}", "algo=ppo",
+        f"eval.interval={steps // evals}", "eval.episodes=5", f"seed={seed}", "algo=ppo",
         f"algo.horizon={HORIZON}", f"algo.minibatch_size={NUM_ENVS * HORIZON // MINIBATCHES}",
         f"algo.epochs={EPOCHS}", f"algo.lr={lr}", f"algo.gamma={GAMMA}", f"algo.gae_lambda={LAMBDA}",
         f"algo.clip={CLIP}", "algo.entropy_coef=0.0", "algo.value_coef=0.5", "algo.max_grad_norm=0.5",
@@ -52,7 +56,8 @@ def ours_ppo(env_name: str, backend: str, steps: int, seed: int, lr: float = LR,
     ])
 
 
-def brax_matched(env_name: str, backend: str, steps: int, seed: int, lr: float = LR, normalize: bool = True) -> dict:
+def brax_matched(env_name: str, backend: str, steps: int, seed: int, lr: float = LR, normalize: bool = True,
+                 evals: int = EVALS) -> dict:
     import flax.linen as nn
     from brax.training.agents.ppo import networks as ppo_networks
 
@@ -65,26 +70,27 @@ def brax_matched(env_name: str, backend: str, steps: int, seed: int, lr: float =
         num_minibatches=MINIBATCHES, num_updates_per_batch=EPOCHS, learning_rate=lr, entropy_cost=0.0,
         discounting=GAMMA, gae_lambda=LAMBDA, clipping_epsilon=CLIP, vf_loss_coefficient=0.5, max_grad_norm=0.5,
         normalize_advantage=True, normalize_observations=normalize, reward_scaling=1.0,
-        network_factory=network_factory, num_evals=EVALS + 1, num_eval_envs=5, deterministic_eval=True, seed=seed,
+        network_factory=network_factory, num_evals=evals + 1, num_eval_envs=5, deterministic_eval=True, seed=seed,
     )
 
 
 def main():
     parser = comparison_parser(__doc__.split("\n")[0], default_steps=300_000)
     parser.add_argument("--frozen", action="store_true", help="lr 1e-12, no obs normalisation: policies stay at init")
+    parser.add_argument("--evals", type=int, default=EVALS, help="evaluation intervals (Brax epochs, our chunks)")
     args = parser.parse_args()
     lr = 1e-12 if args.frozen else LR
     envs.enable_compilation_cache()
-    unit = EVALS * NUM_ENVS * HORIZON  # whole rollouts in every evaluation interval, on both sides
+    unit = args.evals * NUM_ENVS * HORIZON  # whole rollouts in every evaluation interval, on both sides
     steps = math.ceil(args.steps / unit) * unit
-    result = {"benchmark": "ppo", "backend": args.backend, "num_envs": NUM_ENVS, "horizon": HORIZON,
-              "minibatches": MINIBATCHES, "epochs": EPOCHS, "hidden": list(HIDDEN), "steps": steps,
-              "seeds": args.seeds, "lr": lr, "normalize_obs": not args.frozen, "target_ratio": 1.0}
+    result = {"benchmark": "ppo", "cpu": cpu_description(), "backend": args.backend, "num_envs": NUM_ENVS,
+              "horizon": HORIZON, "minibatches": MINIBATCHES, "epochs": EPOCHS, "hidden": list(HIDDEN), "steps": steps,
+              "seeds": args.seeds, "evals": args.evals, "lr": lr, "normalize_obs": not args.frozen, "target_ratio": 1.0}
     normalize = not args.frozen
     result |= compare(
         args.envs, args.seeds,
-        lambda env_name, seed: ours_ppo(env_name, args.backend, steps, seed, lr, normalize),
-        lambda env_name, seed: brax_matched(env_name, args.backend, steps, seed, lr, normalize),
+        lambda env_name, seed: ours_ppo(env_name, args.backend, steps, seed, lr, normalize, args.evals),
+        lambda env_name, seed: brax_matched(env_name, args.backend, steps, seed, lr, normalize, args.evals),
     )
     print(json.dumps(result))
 

@@ -33,7 +33,9 @@ def ours(overrides: list[str]) -> dict:
             rows = list(csv.DictReader(f))
         with open(Path(run_dir) / "evaluations.csv") as f:
             curve = [(int(r["step"]), float(r["return_mean"])) for r in csv.DictReader(f)]
-    first, last = rows[0 if len(rows) == 1 else 1], rows[-1]
+    # rows[0] is the end of the first chunk: the rate runs from there to the end. (Before session 6 this started at
+    # rows[1], leaving out the first two chunks while Brax's side leaves out one epoch.)
+    first, last = rows[0], rows[-1]
     span = float(last["train_s"]) - (float(first["train_s"]) if len(rows) > 1 else 0.0)
     steps = int(last["step"]) - (int(first["step"]) if len(rows) > 1 else 0)
     marks = [(0, 0.0)] + [(int(r["step"]), float(r["train_s"])) for r in rows]
