@@ -45,6 +45,9 @@ FAST_RUN_XLA_FLAG = "--xla_backend_optimization_level=0"
 
 def pytest_configure(config):
     # Before any test runs, so before JAX starts its backend (XLA reads XLA_FLAGS then); CLI subprocesses inherit it.
+    # The run has one pytest-xdist worker per core (pyproject's addopts): on a GPU machine each worker would otherwise
+    # claim 75% of the GPU's memory at start-up and the second one would fail; allocating on demand lets them share it.
+    os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
     flags = os.environ.get("XLA_FLAGS", "")
     if "not slow" in (config.option.markexpr or "") and "xla_backend_optimization_level" not in flags:
         os.environ["XLA_FLAGS"] = f"{flags} {FAST_RUN_XLA_FLAG}".strip()
