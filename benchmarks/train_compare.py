@@ -121,13 +121,21 @@ def comparison_parser(description: str, default_steps: int) -> argparse.Argument
 
 
 def compare(env_names: list[str], seeds: list[int], run_ours, run_brax) -> dict:
-    """Per env, every seed on both sides (``run_ours(env_name, seed)`` / ``run_brax(env_name, seed)``, ours first),
-    then :func:`summarize`: {env_name: row}."""
+    """Per env, every seed on both sides (``run_ours(env_name, seed)`` / ``run_brax(env_name, seed)``), then
+    :func:`summarize`: {env_name: row}, each row with the order the sides ran in per seed ("first").
+
+    The side that runs first alternates from seed to seed (ours first for the 1st, 3rd, ... seed). Until session 7
+    ours always ran first; on this shared machine the rate of a run depends on when it runs, so a fixed order can
+    favour one side. Session 7, PPO hopper, seed 0, one CPU: ours / Brax 0.92 with ours first, 0.965 with Brax first.
+    """
     result = {}
     for env_name in env_names:
         runs = {"ours": [], "brax": []}
-        for seed in seeds:
-            runs["ours"].append(run_ours(env_name, seed))
-            runs["brax"].append(run_brax(env_name, seed))
-        result[env_name] = summarize(runs)
+        first = []
+        for index, seed in enumerate(seeds):
+            order = ("ours", "brax") if index % 2 == 0 else ("brax", "ours")
+            for side in order:
+                runs[side].append((run_ours if side == "ours" else run_brax)(env_name, seed))
+            first.append(order[0])
+        result[env_name] = summarize(runs) | {"first": first}
     return result

@@ -1,4 +1,5 @@
-"""The benchmarks' own arithmetic: the update's FLOP floor (worked out by hand) and the interleaved timing order."""
+"""The benchmarks' own arithmetic: the update's FLOP floor (worked out by hand), the interleaved timing order and
+the alternating order of the ours-vs-Brax training comparisons."""
 
 import sys
 from pathlib import Path
@@ -7,6 +8,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 from bench_update import update_floor_flops  # noqa: E402
 from measure import interleaved_seconds  # noqa: E402
+from train_compare import compare  # noqa: E402
 
 
 def test_update_floor_flops_by_hand():
@@ -34,3 +36,26 @@ def test_interleaved_seconds_rotates_the_order_and_keeps_every_round():
     seconds = interleaved_seconds(timers, rounds=4)
     assert calls == ["a", "b", "c", "b", "c", "a", "c", "a", "b", "a", "b", "c"]
     assert seconds == {"a": [1.0] * 4, "b": [2.0] * 4, "c": [3.0] * 4}
+
+
+def test_compare_alternates_which_side_runs_first_and_keeps_each_seeds_result():
+    # The two trainers are replaced by recorders (this isolates the ordering and bookkeeping of compare); each
+    # returns the fields summarize reads, with rates that identify the side and the seed.
+    calls = []
+
+    def side(name, rate):
+        def run(env_name, seed):
+            calls.append((name, env_name, seed))
+            return {"env_steps_per_s": rate + seed, "final_return": float(seed), "curve": [(0, 0.0)],
+                    "compile_s": 1.0, "steps_per_s_by_interval": [(10, rate + seed)]}
+
+        return run
+
+    result = compare(["hopper"], [0, 1, 2], side("ours", 100.0), side("brax", 200.0))
+    assert calls == [("ours", "hopper", 0), ("brax", "hopper", 0), ("brax", "hopper", 1), ("ours", "hopper", 1),
+                     ("ours", "hopper", 2), ("brax", "hopper", 2)]
+    row = result["hopper"]
+    assert row["first"] == ["ours", "brax", "ours"]
+    assert row["ours"]["env_steps_per_s"] == 101.0 and row["brax"]["env_steps_per_s"] == 201.0
+    assert row["steps_per_s_ratio"] == 101.0 / 201.0
+    assert row["ours"]["final_returns"] == row["brax"]["final_returns"] == [0.0, 1.0, 2.0]
