@@ -128,6 +128,7 @@ def compare(env_names: list[str], seeds: list[int], run_ours, run_brax) -> dict:
     ours always ran first; on this shared machine the rate of a run depends on when it runs, so a fixed order can
     favour one side. Session 7, PPO hopper, seed 0, one CPU: ours / Brax 0.92 with ours first, 0.965 with Brax first.
     """
+    runners = {"ours": run_ours, "brax": run_brax}
     result = {}
     for env_name in env_names:
         runs = {"ours": [], "brax": []}
@@ -135,7 +136,7 @@ def compare(env_names: list[str], seeds: list[int], run_ours, run_brax) -> dict:
         for index, seed in enumerate(seeds):
             order = ("ours", "brax") if index % 2 == 0 else ("brax", "ours")
             for side in order:
-                runs[side].append((run_ours if side == "ours" else run_brax)(env_name, seed))
+                runs[side].append(runners[side](env_name, seed))
             first.append(order[0])
         result[env_name] = summarize(runs) | {"first": first}
     return result

@@ -37,9 +37,9 @@ def compose_config(*overrides: str):
 # Compiled with LLVM's optimisation off, a tiny run's programs compile ~20% faster and run ~4-5x slower. The default
 # run's budgets are tiny, so compiling dominates it: on a 2-core AVX-512 Xeon, from an empty cache, three runs with
 # this flag took 12:36-15:04 wall and 16:08-17:19 CPU, one without it 15:09 wall and 19:50 CPU (warm cache: 7:03
-# with, 6:45 without). The slow tests train for real and keep XLA's
-# default. Only the XLA backend's code generation changes, never what a program computes; the flag is part of the
-# compilation cache's key, so these programs never mix with the default ones.
+# with, 6:45 without). The slow tests train for real and keep XLA's default. Only the XLA backend's code generation
+# changes, never what a program computes; the flag is part of the compilation cache's key, so these programs never
+# mix with the default ones.
 FAST_RUN_XLA_FLAG = "--xla_backend_optimization_level=0"
 
 
