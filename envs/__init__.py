@@ -12,6 +12,7 @@ import functools
 import os
 from pathlib import Path
 
+from envs import sharding  # noqa: F401  (envs.sharding; imports no JAX at module level)
 from envs.core import BACKENDS, BRAX_BACKENDS, ENV_NAMES, HOST_BACKENDS, EnvState, StepResult, VecEnv
 from envs.host_env import _check_positive_int  # one check for every backend (no JAX import)
 
@@ -59,8 +60,12 @@ def _check_choice(field: str, value: object, allowed: tuple[str, ...]) -> None:
         raise ValueError(f"env.{field}={value!r} is not one of: {', '.join(allowed)}")
 
 
-def make(name: str, backend: str | None = None, num_envs: int = 1, episode_length: int = 1000) -> VecEnv:
+def make(name: str, backend: str | None = None, num_envs: int = 1, episode_length: int = 1000,
+         spread: bool = False) -> VecEnv:
     """`num_envs` auto-resetting copies of env `name` on `backend` (None: DEFAULT_BACKEND[name]).
+
+    spread: split a Brax env's physics over this process's CPU devices when there are several and their count
+    divides num_envs (`envs/sharding.py`; `VecEnv.devices` says how many it uses). Host backends ignore it.
 
     Raises ValueError (one line naming the field) on bad input, before building anything.
     Identical arguments return the same VecEnv, so jitted functions of it are compiled once.
@@ -76,14 +81,14 @@ def make(name: str, backend: str | None = None, num_envs: int = 1, episode_lengt
         from envs import host_env
 
         return host_env.make_host_vec_env(name, backend, int(num_envs), int(episode_length))
-    return _make_brax(name, backend, int(num_envs), int(episode_length))
+    return _make_brax(name, backend, int(num_envs), int(episode_length), bool(spread))
 
 
 @functools.cache
-def _make_brax(name: str, backend: str, num_envs: int, episode_length: int) -> VecEnv:
+def _make_brax(name: str, backend: str, num_envs: int, episode_length: int, spread: bool = False) -> VecEnv:
     from envs import brax_env  # deferred so `import envs` stays cheap (brax takes ~2 s to import)
 
-    return brax_env.make_vec_env(name, backend, num_envs, episode_length)
+    return brax_env.make_vec_env(name, backend, num_envs, episode_length, spread=spread)
 
 
 def enable_compilation_cache(path: str | os.PathLike | None = None, min_compile_time_secs: float = 0.0) -> Path:

@@ -13,6 +13,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from envs import sharding
 from envs.core import BRAX_BACKENDS, EnvState, StepResult, VecEnv
 
 RESET_MODES = ("pool", "cond", "where")
@@ -69,8 +70,12 @@ class ResetPool(NamedTuple):
     used: jax.Array  # [num_envs] bool
 
 
-def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, reset_mode: str = "pool") -> VecEnv:
+def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, reset_mode: str = "pool",
+                 spread: bool = False) -> VecEnv:
     """Batched Brax env. Inputs are assumed validated by `envs.make`.
+
+    spread: split the physics state over this process's CPU devices when there are several and they divide
+    num_envs (`envs/sharding.py`); observations, rewards and flags come back whole on every device.
 
     reset_mode: how ended episodes are reset inside `step`.
       "pool":  (default) an ended env takes its slot's precomputed fresh start from `EnvState.reset_pool`, a
@@ -102,6 +107,19 @@ def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, re
     # Brax envs take actions in [-1, 1] and scale them to the actuator ranges themselves.
     action_low, action_high = -1.0, 1.0
 
+    layout = sharding.env_layout(num_envs) if spread else None
+    split_sharding, whole_sharding = (layout.split, layout.whole) if layout else (None, None)
+
+    def laid_out(state: EnvState) -> EnvState:
+        # The physics, its pool of fresh starts and the per-env keys stay split; what agents read is whole.
+        return EnvState(
+            physics=sharding.constrain(state.physics, split_sharding),
+            obs=sharding.constrain(state.obs, whole_sharding),
+            episode_step=sharding.constrain(state.episode_step, whole_sharding),
+            key=sharding.constrain(state.key, split_sharding),
+            reset_pool=sharding.constrain(state.reset_pool, split_sharding),
+        )
+
     batched_reset = jax.vmap(physics_reset)  # keys [num_envs] -> physics [num_envs, ...]
     batched_step = jax.vmap(physics_step)  # physics [num_envs, ...], action [num_envs, act] -> physics
 
@@ -122,13 +140,13 @@ def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, re
         if reset_mode == "pool":
             env_keys, pool_keys = _split_per_env(env_keys)
             pool = fresh_pool(pool_keys)
-        return EnvState(
+        return laid_out(EnvState(
             physics=physics,
             obs=physics.obs.astype(jnp.float32),
             episode_step=jnp.zeros(num_envs, jnp.int32),
             key=env_keys,
             reset_pool=pool,
-        )
+        ))
 
     def reset_where_ended(ended: jax.Array, physics: Any, reset_keys: jax.Array) -> Any:
         return _select_envs(ended, pin_dtypes(batched_reset(reset_keys)), physics)
@@ -138,7 +156,7 @@ def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, re
         if action.shape != (num_envs, action_size):
             raise ValueError(f"action.shape={action.shape} must be {(num_envs, action_size)} for {name}")
         action = jnp.clip(action, action_low, action_high)
-        stepped = pin_dtypes(batched_step(state.physics, action))
+        stepped = pin_dtypes(batched_step(sharding.constrain(state.physics, split_sharding), action))
 
         terminated = stepped.done > 0.5  # brax's done is a float 0/1
         episode_step = state.episode_step + 1
@@ -165,21 +183,21 @@ def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, re
             physics = reset_where_ended(ended, stepped, reset_keys)
 
         next_obs = physics.obs.astype(jnp.float32)
-        next_state = EnvState(
+        next_state = laid_out(EnvState(
             physics=physics,
             obs=next_obs,
             episode_step=jnp.where(ended, 0, episode_step).astype(jnp.int32),
             key=keys,
             reset_pool=pool,
-        )
+        ))
         result = StepResult(
-            obs=next_obs,
+            obs=next_state.obs,
             reward=stepped.reward.astype(jnp.float32),
             terminated=terminated,
             truncated=truncated,
             final_obs=stepped.obs.astype(jnp.float32),
         )
-        return next_state, result
+        return next_state, sharding.constrain(result, whole_sharding)
 
     return VecEnv(
         name=name,
@@ -194,4 +212,5 @@ def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, re
         raw_step=batched_step,
         action_low=action_low,
         action_high=action_high,
+        devices=layout.devices if layout else 1,
     )

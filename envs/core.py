@@ -68,3 +68,4 @@ class VecEnv:
     raw_step: Callable[[Any, jax.Array], Any]
     action_low: float = -1.0
     action_high: float = 1.0
+    devices: int = 1  # CPU devices the physics state is split over (envs/sharding.py); 1: not split

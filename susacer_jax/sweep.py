@@ -496,6 +496,7 @@ def _run_piece(runner: _ProgramRunner, piece: int, real: list[int], cfgs, run_di
             train_s=train_s,
             eval_s=eval_s,
             env_steps_per_s=plan.env_steps / train_s,
+            devices=1,  # a sweep splits its points over the devices (sweep_devices), not one run's physics
             sweep_points=len(real),
             sweep_devices=runner.num_devices,
         )

@@ -124,8 +124,9 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
     plan = plan_run(cfg)  # every config check, before building anything
     ckpt_settings = checkpoint.settings(cfg)
     env_cfg = cfg.env
-    train_env = envs.make(env_cfg.name, env_cfg.backend, cfg.num_envs, env_cfg.episode_length)
-    eval_env = envs.make(env_cfg.name, env_cfg.backend, cfg.eval.episodes, env_cfg.episode_length)
+    # spread: with several CPU devices (the CLI makes one per core) the physics is split over them (envs/sharding.py).
+    train_env = envs.make(env_cfg.name, env_cfg.backend, cfg.num_envs, env_cfg.episode_length, spread=True)
+    eval_env = envs.make(env_cfg.name, env_cfg.backend, cfg.eval.episodes, env_cfg.episode_length, spread=True)
     agent = build_agent(plan, train_env)
     restored = checkpoint.latest_valid(run_dir, log) if cfg.get("resume") else None
     if cfg.get("resume") and restored is None:
@@ -144,7 +145,14 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
 
     state = jax.jit(agent.init)(init_key, plan.hyper)
     compile_start = time.perf_counter()
-    compiled_chunk = jax.jit(train_chunk, donate_argnums=0).lower(state).compile()
+    shardings = {}
+    if train_env.devices > 1:
+        # The physics is split over several devices: each chunk hands the state back laid out as it came in, so
+        # one compiled chunk takes every chunk's output (and the metrics come back whole).
+        layout = jax.tree.map(lambda x: x.sharding, state)
+        whole = envs.sharding.env_layout(train_env.num_envs).whole
+        shardings = {"in_shardings": (layout,), "out_shardings": (layout, whole)}
+    compiled_chunk = jax.jit(train_chunk, donate_argnums=0, **shardings).lower(state).compile()
     compiled_eval = jax.jit(evaluate).lower(state.actor_params, eval_key).compile()
     compile_s = time.perf_counter() - compile_start
     loop = {"chunk": 0, "train_s": 0.0, "eval_s": 0.0, "wall_s": 0.0}
@@ -152,6 +160,8 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
         # After compiling: restored arrays are committed to their device, which would lower to another program
         # (a compile-cache miss); the compiled one takes them as they are.
         state = resume_state(restored, state, train_env, folder)
+        if shardings:
+            state = jax.device_put(state, shardings["in_shardings"][0])
         loop = {k: restored.loop[k] for k in loop}
         log(f"resuming {folder.path} from {restored.path.name} (step {restored.step}, evaluation {loop['chunk']})")
 
@@ -159,6 +169,7 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
     log(
         f"susacer_jax | devices {jax.devices()} | env {train_env.name} ({train_env.backend}, obs "
         f"{train_env.obs_size}, act {train_env.action_size}) | algo {cfg.algo.name} | num_envs {train_env.num_envs}"
+        f"{f' split over {train_env.devices} cpu devices' if train_env.devices > 1 else ''}"
         f" | {plan.env_steps} env steps | replay ratio {replay_ratio:g} updates/env step "
         f"({plan.algo.updates_per_cycle} per {plan.algo.vector_steps_per_cycle} vector steps) | "
         + buffer_note(state)
@@ -219,6 +230,7 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
         train_s=loop["train_s"],
         eval_s=loop["eval_s"],
         env_steps_per_s=plan.env_steps / loop["train_s"] if loop["train_s"] else math.nan,
+        devices=train_env.devices,  # CPU devices the physics was split over (envs/sharding.py)
     )
     log(f"done | final return {summary['final_return']:.2f} | AULC {summary['aulc']:.2f} | "
         f"{summary['env_steps_per_s']:.0f} env steps/s | wall {format_duration(summary['wall_s'])}")
@@ -304,5 +316,6 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    envs.sharding.use_every_core()  # one CPU device per core, so a run's physics can be split over them
     jnp.zeros(())  # initialise the backend before Hydra changes anything about the process
     main()

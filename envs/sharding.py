@@ -1,0 +1,73 @@
+"""Splitting one batch of environments over the CPU devices of this process, one device per core.
+
+On a CPU, XLA runs a vmapped physics step of one device on about one core: hopper (generalized, 64 envs) kept
+2 cores 1.2 busy. Split into one CPU device per core (``--xla_force_host_platform_device_count``, which
+:func:`use_every_core` sets before JAX starts), a program whose physics state carries a sharding constraint over
+those devices steps each device's share of the environments on its own core. Measured on 2 cores (Xeon @ 2.00 GHz,
+hopper generalized, 64 envs, 32-step scans, median of 7 rounds): 2320 env steps/s on one device, 3837 split.
+
+Only the physics state is split, and it stays split from step to step (it is the scan's carry). What an agent
+reads from a step (observations, rewards, the end-of-episode flags) is gathered whole onto every device, so the
+agent's own code (policy, replay buffer, losses, optimiser) runs unchanged, the same on every device. Gathering the
+physics state as well after every step cancelled the gain (2144 vs 2216 env steps/s).
+
+The split does not change an environment's numbers: 30 hopper steps with resets, split over 2 devices and on one,
+agree to the last bit (tests/test_sharding.py). A whole training run can still differ in the last bits from a
+one-device run, because XLA may then partition some of the agent's reductions as well, and training amplifies the
+difference (PPO hopper: the first evaluation 142.59 split, 142.53 not; a tiny SusACER inverted-pendulum run was
+identical). A run is reproducible for a given device count; XLA_FLAGS=--xla_force_host_platform_device_count=1
+turns the split off.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any, NamedTuple
+
+HOST_DEVICE_FLAG = "--xla_force_host_platform_device_count"
+
+
+class EnvLayout(NamedTuple):
+    """Where a batch of environments lives: ``split`` along its leading (environment) axis over the devices, or
+    ``whole`` on every device."""
+
+    split: Any  # jax.sharding.NamedSharding, PartitionSpec("envs")
+    whole: Any  # jax.sharding.NamedSharding, PartitionSpec()
+    devices: int
+
+
+def use_every_core() -> int:
+    """Give this process one CPU device per core it may run on, unless XLA_FLAGS already sets the count.
+
+    Must run before JAX initialises its backends (the first ``jax.devices()`` or computation); afterwards it has no
+    effect. Returns the device count asked for (or the one XLA_FLAGS already holds). It only changes the CPU
+    platform: on a GPU machine JAX's default devices stay the GPUs.
+    """
+    flags = os.environ.get("XLA_FLAGS", "")
+    for flag in flags.split():
+        if flag.startswith(HOST_DEVICE_FLAG + "="):
+            return int(flag.split("=", 1)[1])
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    os.environ["XLA_FLAGS"] = f"{flags} {HOST_DEVICE_FLAG}={cores}".strip()
+    return cores
+
+
+def env_layout(num_envs: int) -> EnvLayout | None:
+    """The layout that splits ``num_envs`` environments evenly over this process's CPU devices, or None when there
+    is nothing to split: one device, devices that are not CPUs, or a count that does not divide ``num_envs``."""
+    import jax
+    import numpy as np
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    devices = jax.devices()
+    if devices[0].platform != "cpu" or len(devices) < 2 or num_envs % len(devices):
+        return None
+    mesh = Mesh(np.array(devices), ("envs",))
+    return EnvLayout(NamedSharding(mesh, PartitionSpec("envs")), NamedSharding(mesh, PartitionSpec()), len(devices))
+
+
+def constrain(tree: Any, sharding: Any) -> Any:
+    """``tree`` with every leaf laid out as ``sharding`` (inside jit); unchanged when ``sharding`` is None."""
+    import jax
+
+    return tree if sharding is None else jax.lax.with_sharding_constraint(tree, sharding)
