@@ -36,7 +36,7 @@ import envs
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from measure import cpu_description  # noqa: E402
-from train_compare import brax_ppo, compare, comparison_parser, ours  # noqa: E402
+from train_compare import brax_ppo, compare, comparison_parser, ours, use_host_devices  # noqa: E402
 
 NUM_ENVS, HORIZON, MINIBATCHES, EPOCHS, LR, GAMMA, LAMBDA, CLIP, EVALS = 64, 32, 8, 10, 3e-4, 0.99, 0.95, 0.2, 4
 HIDDEN = (64, 64)
@@ -79,11 +79,13 @@ def main():
     parser.add_argument("--frozen", action="store_true", help="lr 1e-12, no obs normalisation: policies stay at init")
     parser.add_argument("--evals", type=int, default=EVALS, help="evaluation intervals (Brax epochs, our chunks)")
     args = parser.parse_args()
+    devices = use_host_devices(args.host_devices)
     lr = 1e-12 if args.frozen else LR
     envs.enable_compilation_cache()
     unit = args.evals * NUM_ENVS * HORIZON  # whole rollouts in every evaluation interval, on both sides
     steps = math.ceil(args.steps / unit) * unit
     result = {"benchmark": "ppo", "cpu": cpu_description(), "backend": args.backend, "num_envs": NUM_ENVS,
+              "host_devices": devices,
               "horizon": HORIZON, "minibatches": MINIBATCHES, "epochs": EPOCHS, "hidden": list(HIDDEN), "steps": steps,
               "seeds": args.seeds, "evals": args.evals, "lr": lr, "normalize_obs": not args.frozen, "target_ratio": 1.0}
     normalize = not args.frozen

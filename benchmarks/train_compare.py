@@ -10,6 +10,7 @@ its last epoch alone, which favoured Brax whenever it sped up during a run.
 
 import argparse
 import csv
+import os
 import tempfile
 from pathlib import Path
 
@@ -63,9 +64,14 @@ def _brax_run(brax_train, env_name: str, backend: str, steps: int, **settings) -
     from brax import envs as brax_envs
 
     if not hasattr(jax, "device_put_replicated"):
-        # brax 0.14.2 calls this name, which jax 0.10 removed: the same placement, done with device_put.
-        jax.device_put_replicated = lambda x, devices: jax.device_put(
-            jax.tree.map(lambda y: jax.numpy.stack([y] * len(devices)), x), devices[0])
+        # brax 0.14.2 calls this name, which jax 0.10 removed: the same placement (a leading axis of one copy per
+        # device, sharded over the devices), done with device_put.
+        def device_put_replicated(x, devices):
+            mesh = jax.sharding.Mesh(np.array(devices), ("devices",))
+            stacked = jax.tree.map(lambda y: jax.numpy.stack([y] * len(devices)), x)
+            return jax.device_put(stacked, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("devices")))
+
+        jax.device_put_replicated = device_put_replicated
     progress = []
     brax_train(
         environment=brax_envs.get_environment(env_name, backend=backend), num_timesteps=steps,
@@ -88,12 +94,11 @@ def summarize(runs: dict[str, list[dict]]) -> dict:
     """Per side ("ours", "brax": one result per seed): mean env steps/s, final return mean/std, the curves; plus
     the steps/s ratio ours / Brax and the difference of the mean final returns.
 
-    Also the seed-mean steps/s of every evaluation interval and their ratio ours / Brax interval by interval: the
-    physics costs more in some states than in others (Brax generalized halfcheetah: 32 x 64 steps take 0.93 s with
-    zero actions and 1.20 s with standard normal ones clipped to [-1, 1], in either trainer's wrapper), so two
-    trainers whose policies visit different states differ in speed by more than their own overhead. The early
-    intervals, while both policies are still near their initial ones, compare the trainers most directly (Brax's
-    first one holds its compilation)."""
+    Also the seed-mean steps/s of every evaluation interval and their ratio ours / Brax interval by interval, which
+    show how each side's rate moves during a run (Brax's first interval holds its compilation, and its second was
+    slow in every session-6 to 8 run, frozen or learning). Session 3's CPU once gave halfcheetah 0.93 s per 32 x 64
+    steps with zero actions against 1.20 s with clipped normal ones; on the AVX-512 CPU of sessions 5-8 neither the
+    action scale (0 to 3) nor a trained policy (Brax's own, frozen at 3e5 steps) changed the cost of a step."""
     row = {}
     for side, side_runs in runs.items():
         finals = [r["final_return"] for r in side_runs]
@@ -111,13 +116,24 @@ def summarize(runs: dict[str, list[dict]]) -> dict:
 
 
 def comparison_parser(description: str, default_steps: int) -> argparse.ArgumentParser:
-    """The options every ours-vs-Brax benchmark takes: --steps, --envs, --seeds, --backend."""
+    """The options every ours-vs-Brax benchmark takes: --steps, --envs, --seeds, --backend, --host-devices."""
     parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--steps", type=int, default=default_steps)
     parser.add_argument("--envs", nargs="+", default=["hopper", "halfcheetah"])
     parser.add_argument("--seeds", nargs="+", type=int, default=[0])
     parser.add_argument("--backend", default="generalized")
+    parser.add_argument("--host-devices", type=int, default=1,
+                        help="CPU devices of this process, for both sides: ours splits its physics over them "
+                             "(envs/sharding.py), Brax's trainers pmap over them")
     return parser
+
+
+def use_host_devices(count: int) -> int:
+    """Give this process ``count`` CPU devices (before JAX starts) and return how many it has."""
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count={count}"
+    if len(jax.devices()) != count:
+        raise RuntimeError(f"--host-devices={count}, but JAX started with {len(jax.devices())} devices")
+    return count
 
 
 def compare(env_names: list[str], seeds: list[int], run_ours, run_brax) -> dict:
