@@ -130,6 +130,8 @@ def comparison_parser(description: str, default_steps: int) -> argparse.Argument
 
 def use_host_devices(count: int) -> int:
     """Give this process ``count`` CPU devices (before JAX starts) and return how many it has."""
+    if count < 1:
+        raise SystemExit(f"error: --host-devices={count} must be an integer >= 1")
     os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count={count}"
     if len(jax.devices()) != count:
         raise RuntimeError(f"--host-devices={count}, but JAX started with {len(jax.devices())} devices")
