@@ -18,6 +18,7 @@ import jax
 import numpy as np
 from hydra import compose, initialize_config_dir
 
+from envs import sharding
 from susacer_jax.train import train
 
 CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "configs")
@@ -132,7 +133,7 @@ def use_host_devices(count: int) -> int:
     """Give this process ``count`` CPU devices (before JAX starts) and return how many it has."""
     if count < 1:
         raise SystemExit(f"error: --host-devices={count} must be an integer >= 1")
-    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count={count}"
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {sharding.HOST_DEVICE_FLAG}={count}"
     if len(jax.devices()) != count:
         raise RuntimeError(f"--host-devices={count}, but JAX started with {len(jax.devices())} devices")
     return count

@@ -212,5 +212,5 @@ def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, re
         raw_step=batched_step,
         action_low=action_low,
         action_high=action_high,
-        devices=layout.devices if layout else 1,
+        layout=layout,
     )

@@ -68,4 +68,9 @@ class VecEnv:
     raw_step: Callable[[Any, jax.Array], Any]
     action_low: float = -1.0
     action_high: float = 1.0
-    devices: int = 1  # CPU devices the physics state is split over (envs/sharding.py); 1: not split
+    layout: Any = None  # envs.sharding.EnvLayout the physics state is split by, or None (not split)
+
+    @property
+    def devices(self) -> int:
+        """CPU devices the physics state is split over (envs/sharding.py); 1 when it is not split."""
+        return 1 if self.layout is None else self.layout.devices

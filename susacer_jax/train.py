@@ -150,8 +150,7 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
         # The physics is split over several devices: each chunk hands the state back laid out as it came in, so
         # one compiled chunk takes every chunk's output (and the metrics come back whole).
         layout = jax.tree.map(lambda x: x.sharding, state)
-        whole = envs.sharding.env_layout(train_env.num_envs).whole
-        shardings = {"in_shardings": (layout,), "out_shardings": (layout, whole)}
+        shardings = {"in_shardings": (layout,), "out_shardings": (layout, train_env.layout.whole)}
     compiled_chunk = jax.jit(train_chunk, donate_argnums=0, **shardings).lower(state).compile()
     compiled_eval = jax.jit(evaluate).lower(state.actor_params, eval_key).compile()
     compile_s = time.perf_counter() - compile_start
