@@ -6,10 +6,14 @@ On a CPU, XLA runs a vmapped physics step of one device on about one core: hoppe
 those devices steps each device's share of the environments on its own core. Measured on 2 cores (Xeon @ 2.00 GHz,
 hopper generalized, 64 envs, 32-step scans, median of 7 rounds): 2320 env steps/s on one device, 3837 split.
 
-Only the physics state is split, and it stays split from step to step (it is the scan's carry). What an agent
+The physics state is split, and it stays split from step to step (it is the scan's carry). What an agent
 reads from a step (observations, rewards, the end-of-episode flags) is gathered whole onto every device, so the
-agent's own code (policy, replay buffer, losses, optimiser) runs unchanged, the same on every device. Gathering the
-physics state as well after every step cancelled the gain (2144 vs 2216 env steps/s).
+agent's acting and its replay buffer run the same on every device. Gathering the physics state as well after every
+step cancelled the gain (2144 vs 2216 env steps/s). The agents' minibatches are split too (:func:`split_batch`):
+each device computes the loss and gradients of its share of a minibatch, XLA sums the gradients across the devices,
+and the optimiser step runs on every device. Measured on the same 2 cores (hopper, 64 envs of replay, batch 256,
+MLPs 256-256, median of 7 rounds of 64 updates): SAC 24.3 ms per update with the minibatch whole, 14.9 split;
+SusACER (n 4) 18.5 and 12.7.
 
 The split does not change an environment's numbers: 30 hopper steps with resets, split over 2 devices and on one,
 agree to the last bit (tests/test_sharding.py). A whole training run can still differ in the last bits from a
@@ -64,6 +68,17 @@ def env_layout(num_envs: int) -> EnvLayout | None:
         return None
     mesh = Mesh(np.array(devices), ("envs",))
     return EnvLayout(NamedSharding(mesh, PartitionSpec("envs")), NamedSharding(mesh, PartitionSpec()), len(devices))
+
+
+def split_batch(tree: Any, layout: EnvLayout | None) -> Any:
+    """A minibatch ``tree`` (leaves [batch, ...]) split along its leading axis over ``layout``'s devices (inside
+    jit), so that each device computes the loss and gradients of its share; XLA then sums the gradients across
+    devices. Unchanged when ``layout`` is None or a leading axis does not divide evenly."""
+    import jax
+
+    if layout is None or any(leaf.shape[0] % layout.devices for leaf in jax.tree.leaves(tree)):
+        return tree
+    return constrain(tree, layout.split)
 
 
 def constrain(tree: Any, sharding: Any) -> Any:

@@ -11,6 +11,8 @@ import sys
 import textwrap
 from pathlib import Path
 
+import pytest
+
 from envs import sharding
 
 REPO = Path(__file__).resolve().parents[1]
@@ -79,3 +81,79 @@ def test_split_env_keeps_the_physics_split_and_steps_as_the_unsplit_one():
     # Each env's arithmetic is the same on either layout (0.0 measured); 1e-5 leaves room for the rounding of an
     # op that XLA vectorises differently for 2 envs per device than for 4.
     assert out["max_difference"] <= 1e-5, out
+
+
+UPDATE_SCRIPT = textwrap.dedent("""
+    import dataclasses, json, sys
+    import jax, jax.numpy as jnp, numpy as np
+    import envs
+    from susacer_jax.algos import acer, ppo, sac
+
+    split_env = envs.make("inverted_pendulum", "generalized", num_envs=4, episode_length=20, spread=True)
+    whole_env = dataclasses.replace(split_env, layout=None)  # the same physics; the agent's minibatch not split
+    small = dict(hidden_sizes=(32, 32), batch_size=16, capacity_per_env=64, learning_starts=0)
+    agents = {
+        "sac": (sac.make_sac, sac.SacConfig(**small), sac.make_hyper(
+            e0=1.0, te=1.0, actor_lr=3e-4, critic_lr=3e-4, alpha_lr=3e-4, tau=0.005, gamma=0.99, reward_scale=1.0)),
+        "acer": (acer.make_acer, acer.AcerConfig(n=4, **small), acer.make_hyper(
+            e0=3.0, te=1e5, actor_lr=3e-5, critic_lr=1e-4, b=2.0, sigma0=0.3, gamma=0.99, bound_penalty=0.1)),
+        "ppo": (ppo.make_ppo, ppo.PpoConfig(num_envs=4, horizon=8, minibatch_size=16, epochs=2, hidden_sizes=(32, 32)),
+                ppo.make_hyper(lr=3e-4, clip=0.2, gae_lambda=0.95, gamma=0.99, target_kl=1e9, value_clip=0.2,
+                               entropy_coef=0.0)),
+    }
+    out = {}
+    for name in sys.argv[1:]:
+        make, config, hyper = agents[name]
+        split, whole = make(split_env, config), make(whole_env, config)
+        state = jax.jit(split.init)(jax.random.PRNGKey(0), hyper)
+        if name == "ppo":
+            step = lambda agent: (lambda s: agent.train_chunk(s, 1))
+        else:
+            state = jax.jit(lambda s: jax.lax.scan(lambda s, _: split.collect_step(s), s, None, length=12)[0])(state)
+            step = lambda agent: agent.update
+        results, reduces = {}, {}
+        for label, agent in (("split", split), ("whole", whole)):
+            compiled = jax.jit(step(agent)).lower(state).compile()
+            # the [32, 32] hidden layer's gradient summed across the devices: the minibatch was split
+            lines = compiled.as_text().splitlines()
+            reduces[label] = any("all-reduce(" in line and "f32[32,32]" in line for line in lines)
+            results[label] = compiled(state)
+        (split_state, split_metrics), (whole_state, whole_metrics) = results["split"], results["whole"]
+        params = lambda s: jax.tree.leaves((s.actor_params, s.critic_params))
+        out[name] = {
+            "all_reduce": reduces,
+            "metric_rel": max(float(abs(split_metrics[k] - whole_metrics[k]) / max(abs(whole_metrics[k]), 1.0))
+                              for k in whole_metrics if whole_metrics[k].dtype != bool),
+            "param_abs": max(float(jnp.max(jnp.abs(a - b))) for a, b in zip(params(split_state), params(whole_state))),
+            "param_moved": max(float(jnp.max(jnp.abs(a - b))) for a, b in zip(params(split_state), params(state))),
+        }
+    print(json.dumps(out))
+""")
+
+
+@pytest.mark.parametrize("algo", ["sac", pytest.param("acer", marks=pytest.mark.slow),
+                                  pytest.param("ppo", marks=pytest.mark.slow)])
+def test_split_minibatch_sums_gradients_over_devices_and_matches_the_unsplit_update(algo):
+    """Two forced CPU devices: SAC's and ACER's update and a PPO cycle with their minibatch split over the devices
+    (``sharding.split_batch``) compile to a program that sums the hidden layer's gradient across the devices (each
+    device computes the loss and gradients of its half), and give the same losses and parameters as the unsplit
+    update, which sums no gradient across devices. SAC runs by default; ACER and PPO (one subprocess of about a
+    minute each) in the slow suite.
+
+    Tolerances: the split only reorders float32 sums over a minibatch of 16, so losses agree to 1e-4 relative to
+    max(|loss|, 1) (16 roundings of 6e-8 each is 1e-6; the margin is for the nonlinear losses; the floor of 1 is
+    for losses near 0 such as PPO's surrogate of normalised advantages, whose rounding is absolute). Adam's first
+    steps move a parameter by about lr * g / (|g| + eps), whose change under a relative gradient error r is at
+    most lr * r / 4 per step; with r <= 1e-2, lr <= 3e-4 and PPO's 4 steps that is under 1e-6, plus the float32
+    rounding of the parameter itself (about 6e-8 at |p| ~ 1). A device's half of the minibatch lost or counted
+    twice would move the losses by far more.
+    """
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    done = subprocess.run([sys.executable, "-c", UPDATE_SCRIPT, algo], cwd=REPO, env=env, capture_output=True,
+                          text=True, timeout=900)
+    assert done.returncode == 0, done.stderr[-3000:]
+    figures = json.loads(done.stdout.strip().splitlines()[-1])[algo]
+    assert figures["all_reduce"] == {"split": True, "whole": False}, figures
+    assert figures["metric_rel"] <= 1e-4, figures
+    assert figures["param_abs"] <= 2e-6, figures
+    assert figures["param_moved"] >= 1e-5, figures  # the update did change the parameters

@@ -41,7 +41,7 @@ import jax.numpy as jnp
 import optax
 from flax.linen.initializers import orthogonal
 
-from envs import EnvState, VecEnv
+from envs import EnvState, VecEnv, sharding
 from susacer_jax import losses, normalization
 from susacer_jax.algos.common import adam_step, all_finite, swept_arrays, track_episodes
 from susacer_jax.config import ConfigError, number, plan_networks, value_at
@@ -262,6 +262,8 @@ class Ppo:
 
         carry: (trainable, opt_state, stopped []); returns the new carry and (applied [], diagnostics).
         """
+
+        minibatch = sharding.split_batch(minibatch, self.env.layout)  # each device computes its share
 
         def step(carry):
             trainable, opt_state, _ = carry
