@@ -35,9 +35,10 @@ class EnvLayout(NamedTuple):
     """Where a batch of environments lives: ``split`` along its leading (environment) axis over the devices, or
     ``whole`` on every device."""
 
-    split: Any  # jax.sharding.NamedSharding, PartitionSpec("envs")
+    split: Any  # jax.sharding.NamedSharding, PartitionSpec("envs"): [num_envs, ...] split by environment
     whole: Any  # jax.sharding.NamedSharding, PartitionSpec()
     devices: int
+    stacked: Any = None  # PartitionSpec(None, "envs"): [time, num_envs, ...] (a replay buffer) split by environment
 
 
 def use_every_core() -> int:
@@ -67,7 +68,8 @@ def env_layout(num_envs: int) -> EnvLayout | None:
     if devices[0].platform != "cpu" or len(devices) < 2 or num_envs % len(devices):
         return None
     mesh = Mesh(np.array(devices), ("envs",))
-    return EnvLayout(NamedSharding(mesh, PartitionSpec("envs")), NamedSharding(mesh, PartitionSpec()), len(devices))
+    return EnvLayout(NamedSharding(mesh, PartitionSpec("envs")), NamedSharding(mesh, PartitionSpec()), len(devices),
+                     NamedSharding(mesh, PartitionSpec(None, "envs")))
 
 
 def split_batch(tree: Any, layout: EnvLayout | None) -> Any:

@@ -171,8 +171,8 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
         f"{f' split over {train_env.devices} cpu devices' if train_env.devices > 1 else ''}"
         f" | {plan.env_steps} env steps | replay ratio {replay_ratio:g} updates/env step "
         f"({plan.algo.updates_per_cycle} per {plan.algo.vector_steps_per_cycle} vector steps) | "
-        # A split run keeps a whole copy of the replay buffer on every device (each device draws from it).
-        + buffer_note(state, f" on each of {train_env.devices} devices" if train_env.devices > 1 else "")
+        # A split run's replay buffer is split by environment as the physics is (algos/off_policy.split_by_env).
+        + buffer_note(state, f" split over {train_env.devices} devices" if train_env.devices > 1 else "")
         + f"compile {compile_s:.1f} s | run dir {folder.path}"
     )
     first_chunk = loop["chunk"] + 1

@@ -110,6 +110,7 @@ UPDATE_SCRIPT = textwrap.dedent("""
             step = lambda agent: (lambda s: agent.train_chunk(s, 1))
         else:
             state = jax.jit(lambda s: jax.lax.scan(lambda s, _: split.collect_step(s), s, None, length=12)[0])(state)
+            out["buffer_spec"] = str(state.replay.data.obs.sharding.spec)  # [rows, num_envs, obs_dim]
             step = lambda agent: agent.update
         results, reduces = {}, {}
         for label, agent in (("split", split), ("whole", whole)):
@@ -152,8 +153,11 @@ def test_split_minibatch_sums_gradients_over_devices_and_matches_the_unsplit_upd
     done = subprocess.run([sys.executable, "-c", UPDATE_SCRIPT, algo], cwd=REPO, env=env, capture_output=True,
                           text=True, timeout=900)
     assert done.returncode == 0, done.stderr[-3000:]
-    figures = json.loads(done.stdout.strip().splitlines()[-1])[algo]
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    figures = out[algo]
     assert figures["all_reduce"] == {"split": True, "whole": False}, figures
     assert figures["metric_rel"] <= 1e-4, figures
     assert figures["param_abs"] <= 2e-6, figures
     assert figures["param_moved"] >= 1e-5, figures  # the update did change the parameters
+    if algo != "ppo":  # the replay buffer is split by environment, as the physics is
+        assert out["buffer_spec"] in ("P(None, 'envs')", "PartitionSpec(None, 'envs')"), out

@@ -111,13 +111,12 @@ class Acer:
         actor_params = self.actor.init(actor_key, env_state.obs[:1])
         critic_params = self.critic.init(critic_key, env_state.obs[:1])
         num_envs, action_dim = self.env.num_envs, self.env.action_size
-        example = off_policy.example_transition(env_state, num_envs, action_dim)
         return TrainState(
             actor_params=actor_params,
             critic_params=critic_params,
             actor_opt_state=self.optimizer.init(actor_params),
             critic_opt_state=self.optimizer.init(critic_params),
-            replay=replay.init_replay(self.config.capacity_per_env, example),
+            replay=off_policy.empty_replay(self.env, env_state, self.config.capacity_per_env),
             env_state=env_state,
             sustain=sustain.init_sustain_state(num_envs, action_dim),
             episode_return=jnp.zeros((num_envs,)),

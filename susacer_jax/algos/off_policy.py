@@ -11,7 +11,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from envs import VecEnv
+from envs import VecEnv, sharding
 from susacer_jax import replay, sustain
 from susacer_jax.algos.common import adam_step, all_finite, track_episodes  # noqa: F401  (used as off_policy.*)
 
@@ -20,9 +20,10 @@ from susacer_jax.algos.common import adam_step, all_finite, track_episodes  # no
 Policy = Callable[[jax.Array, jax.Array], tuple[jax.Array, Callable[[jax.Array], jax.Array]]]
 
 
-def example_transition(env_state, num_envs: int, action_dim: int) -> replay.Transition:
-    """A zero Transition batched over environments, shaping an empty replay buffer."""
-    return replay.Transition(
+def empty_replay(env: VecEnv, env_state, capacity_per_env: int) -> replay.ReplayState:
+    """An empty replay buffer ([capacity_per_env, num_envs, ...] leaves) shaped after ``env``'s transitions."""
+    num_envs, action_dim = env.num_envs, env.action_size
+    example = replay.Transition(
         obs=env_state.obs,
         action=jnp.zeros((num_envs, action_dim)),
         reward=jnp.zeros((num_envs,)),
@@ -34,6 +35,20 @@ def example_transition(env_state, num_envs: int, action_dim: int) -> replay.Tran
         log_prob=jnp.zeros((num_envs,)),
         p=jnp.zeros((num_envs,)),
     )
+    return split_by_env(env, replay.init_replay(capacity_per_env, example))
+
+
+def split_by_env(env: VecEnv, stored: replay.ReplayState) -> replay.ReplayState:
+    """The buffer laid out as the environments are: where the physics is split over several CPU devices
+    (envs/sharding.py), each device holds its own environments' columns, so it writes only its share of a vector
+    step and keeps half the memory (on 2 devices). Unchanged on one device.
+
+    Kept after every write too: left to itself, XLA's partitioner chose a different layout for the buffer inside
+    the training loop than at its ends and moved the whole buffer between them (SAC hopper, 64 envs, 20000 rows per
+    env, collection alone: 1949 env steps/s; split by environment: measured in README)."""
+    if env.layout is None:
+        return stored
+    return stored._replace(data=sharding.constrain(stored.data, env.layout.stacked))
 
 
 def collect_step(env: VecEnv, state, policy: Policy, p: jax.Array, hold_limit: int) -> tuple[Any, dict]:
@@ -75,7 +90,7 @@ def collect_step(env: VecEnv, state, policy: Policy, p: jax.Array, hold_limit: i
         "new_action_fraction": jnp.mean(decision.new),
     }
     state = state._replace(
-        replay=replay.add(state.replay, transition),
+        replay=split_by_env(env, replay.add(state.replay, transition)),
         env_state=env_state,
         sustain=sustain.advance(state.sustain, decision, ended),
         episode_return=episode_return,

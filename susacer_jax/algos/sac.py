@@ -112,7 +112,6 @@ class Sac:
         actor_params = self.actor.init(actor_key, env_state.obs[:1])
         critic_params = self.critic.init(critic_key, env_state.obs[:1], jnp.zeros((1, action_dim)))
         log_alpha = jnp.log(jnp.asarray(self.config.init_alpha, jnp.float32))
-        example = off_policy.example_transition(env_state, num_envs, action_dim)
         return TrainState(
             actor_params=actor_params,
             critic_params=critic_params,
@@ -121,7 +120,7 @@ class Sac:
             actor_opt_state=self.optimizer.init(actor_params),
             critic_opt_state=self.optimizer.init(critic_params),
             alpha_opt_state=self.optimizer.init(log_alpha),
-            replay=replay.init_replay(self.config.capacity_per_env, example),
+            replay=off_policy.empty_replay(self.env, env_state, self.config.capacity_per_env),
             env_state=env_state,
             sustain=sustain.init_sustain_state(num_envs, action_dim),
             episode_return=jnp.zeros((num_envs,)),
