@@ -13,13 +13,13 @@ step cancelled the gain (2144 vs 2216 env steps/s). The agents' minibatches are 
 each device computes the loss and gradients of its share of a minibatch, XLA sums the gradients across the devices,
 and the optimiser step runs on every device. Measured on the same 2 cores (hopper, 64 envs of replay, batch 256,
 MLPs 256-256, median of 7 rounds of 64 updates): SAC 24.3 ms per update with the minibatch whole, 14.9 split;
-SusACER (n 4) 18.5 and 12.7.
+SusACER (n 4) 18.5 and 12.7. The replay buffer ([rows, num_envs, ...]) is split by environment as the physics is
+(``EnvLayout.stacked``, used by ``susacer_jax.algos.off_policy.split_by_env``).
 
 The split does not change an environment's numbers: 30 hopper steps with resets, split over 2 devices and on one,
-agree to the last bit (tests/test_sharding.py). A whole training run can still differ in the last bits from a
-one-device run, because XLA may then partition some of the agent's reductions as well, and training amplifies the
-difference (PPO hopper: the first evaluation 142.59 split, 142.53 not; a tiny SusACER inverted-pendulum run was
-identical). A run is reproducible for a given device count; XLA_FLAGS=--xla_force_host_platform_device_count=1
+agree to the last bit (tests/test_sharding.py). A whole training run differs in the last bits from a one-device
+run, because a split minibatch sums its losses and gradients in another order, and training amplifies the
+difference. A run is reproducible for a given device count; XLA_FLAGS=--xla_force_host_platform_device_count=1
 turns the split off.
 """
 
