@@ -87,7 +87,7 @@ UPDATE_SCRIPT = textwrap.dedent("""
     import dataclasses, json, sys
     import jax, jax.numpy as jnp, numpy as np
     import envs
-    from susacer_jax.algos import acer, ppo, sac
+    from susacer_jax.algos import acer, sac
 
     split_env = envs.make("inverted_pendulum", "generalized", num_envs=4, episode_length=20, spread=True)
     whole_env = dataclasses.replace(split_env, layout=None)  # the same physics; the agent's minibatch not split
@@ -97,21 +97,15 @@ UPDATE_SCRIPT = textwrap.dedent("""
             e0=1.0, te=1.0, actor_lr=3e-4, critic_lr=3e-4, alpha_lr=3e-4, tau=0.005, gamma=0.99, reward_scale=1.0)),
         "acer": (acer.make_acer, acer.AcerConfig(n=4, **small), acer.make_hyper(
             e0=3.0, te=1e5, actor_lr=3e-5, critic_lr=1e-4, b=2.0, sigma0=0.3, gamma=0.99, bound_penalty=0.1)),
-        "ppo": (ppo.make_ppo, ppo.PpoConfig(num_envs=4, horizon=8, minibatch_size=16, epochs=2, hidden_sizes=(32, 32)),
-                ppo.make_hyper(lr=3e-4, clip=0.2, gae_lambda=0.95, gamma=0.99, target_kl=1e9, value_clip=0.2,
-                               entropy_coef=0.0)),
     }
     out = {}
     for name in sys.argv[1:]:
         make, config, hyper = agents[name]
         split, whole = make(split_env, config), make(whole_env, config)
         state = jax.jit(split.init)(jax.random.PRNGKey(0), hyper)
-        if name == "ppo":
-            step = lambda agent: (lambda s: agent.train_chunk(s, 1))
-        else:
-            state = jax.jit(lambda s: jax.lax.scan(lambda s, _: split.collect_step(s), s, None, length=12)[0])(state)
-            out["buffer_spec"] = str(state.replay.data.obs.sharding.spec)  # [rows, num_envs, obs_dim]
-            step = lambda agent: agent.update
+        state = jax.jit(lambda s: jax.lax.scan(lambda s, _: split.collect_step(s), s, None, length=12)[0])(state)
+        out["buffer_spec"] = str(state.replay.data.obs.sharding.spec)  # [rows, num_envs, obs_dim]
+        step = lambda agent: agent.update
         results, reduces = {}, {}
         for label, agent in (("split", split), ("whole", whole)):
             compiled = jax.jit(step(agent)).lower(state).compile()
@@ -132,22 +126,20 @@ UPDATE_SCRIPT = textwrap.dedent("""
 """)
 
 
-@pytest.mark.parametrize("algo", ["sac", pytest.param("acer", marks=pytest.mark.slow),
-                                  pytest.param("ppo", marks=pytest.mark.slow)])
+@pytest.mark.parametrize("algo", ["sac", pytest.param("acer", marks=pytest.mark.slow)])
 def test_split_minibatch_sums_gradients_over_devices_and_matches_the_unsplit_update(algo):
-    """Two forced CPU devices: SAC's and ACER's update and a PPO cycle with their minibatch split over the devices
+    """Two forced CPU devices: SAC's and ACER's update with their minibatch split over the devices
     (``sharding.split_batch``) compile to a program that sums the hidden layer's gradient across the devices (each
     device computes the loss and gradients of its half), and give the same losses and parameters as the unsplit
-    update, which sums no gradient across devices. SAC runs by default; ACER and PPO (one subprocess of about a
-    minute each) in the slow suite.
+    update, which sums no gradient across devices; the replay buffer is split by environment. SAC runs by default,
+    ACER (a subprocess of about a minute) in the slow suite.
 
     Tolerances: the split only reorders float32 sums over a minibatch of 16, so losses agree to 1e-4 relative to
     max(|loss|, 1) (16 roundings of 6e-8 each is 1e-6; the margin is for the nonlinear losses; the floor of 1 is
-    for losses near 0 such as PPO's surrogate of normalised advantages, whose rounding is absolute). Adam's first
-    steps move a parameter by about lr * g / (|g| + eps), whose change under a relative gradient error r is at
-    most lr * r / 4 per step; with r <= 1e-2, lr <= 3e-4 and PPO's 4 steps that is under 1e-6, plus the float32
-    rounding of the parameter itself (about 6e-8 at |p| ~ 1). A device's half of the minibatch lost or counted
-    twice would move the losses by far more.
+    for losses near 0, whose rounding is absolute). Adam's first step moves a parameter by about
+    lr * g / (|g| + eps), whose change under a relative gradient error r is at most lr * r / 4; with r <= 1e-2 and
+    lr <= 3e-4 that is under 1e-6, plus the float32 rounding of the parameter itself (about 6e-8 at |p| ~ 1). A
+    device's half of the minibatch lost or counted twice would move the losses by far more.
     """
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
     done = subprocess.run([sys.executable, "-c", UPDATE_SCRIPT, algo], cwd=REPO, env=env, capture_output=True,
@@ -159,5 +151,5 @@ def test_split_minibatch_sums_gradients_over_devices_and_matches_the_unsplit_upd
     assert figures["metric_rel"] <= 1e-4, figures
     assert figures["param_abs"] <= 2e-6, figures
     assert figures["param_moved"] >= 1e-5, figures  # the update did change the parameters
-    if algo != "ppo":  # the replay buffer is split by environment, as the physics is
-        assert out["buffer_spec"] in ("P(None, 'envs')", "PartitionSpec(None, 'envs')"), out
+    # the replay buffer is split by environment, as the physics is
+    assert out["buffer_spec"] in ("P(None, 'envs')", "PartitionSpec(None, 'envs')"), out

@@ -41,7 +41,7 @@ import jax.numpy as jnp
 import optax
 from flax.linen.initializers import orthogonal
 
-from envs import EnvState, VecEnv, sharding
+from envs import EnvState, VecEnv
 from susacer_jax import losses, normalization
 from susacer_jax.algos.common import adam_step, all_finite, swept_arrays, track_episodes
 from susacer_jax.config import ConfigError, number, plan_networks, value_at
@@ -263,8 +263,9 @@ class Ppo:
         carry: (trainable, opt_state, stopped []); returns the new carry and (applied [], diagnostics).
         """
 
-        minibatch = sharding.split_batch(minibatch, self.env.layout)  # each device computes its share
-
+        # The minibatch is not split over devices (envs/sharding.split_batch), unlike SAC's and SusACER's: with
+        # 64-64 networks and 80 minibatches per rollout the cross-device sums cost more than they save (hopper,
+        # 64 envs, minibatch 256, 2 devices: 3973 env steps/s split against 4800 whole, median of 6 rounds).
         def step(carry):
             trainable, opt_state, _ = carry
             grads, info = jax.grad(self.loss, has_aux=True)(trainable, obs_stats, minibatch, hyper)
