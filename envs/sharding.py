@@ -8,7 +8,7 @@ hopper generalized, 64 envs, 32-step scans, median of 7 rounds): 2320 env steps/
 
 The physics state is split, and it stays split from step to step (it is the scan's carry). What an agent
 reads from a step (observations, rewards, the end-of-episode flags) is gathered whole onto every device, so the
-agent's acting and its replay buffer run the same on every device. Gathering the physics state as well after every
+agent acts the same on every device. Gathering the physics state as well after every
 step cancelled the gain (2144 vs 2216 env steps/s). The agents' minibatches are split too (:func:`split_batch`):
 each device computes the loss and gradients of its share of a minibatch, XLA sums the gradients across the devices,
 and the optimiser step runs on every device. Measured on the same 2 cores (hopper, 64 envs of replay, batch 256,
@@ -38,7 +38,14 @@ class EnvLayout(NamedTuple):
     split: Any  # jax.sharding.NamedSharding, PartitionSpec("envs"): [num_envs, ...] split by environment
     whole: Any  # jax.sharding.NamedSharding, PartitionSpec()
     devices: int
-    stacked: Any = None  # PartitionSpec(None, "envs"): [time, num_envs, ...] (a replay buffer) split by environment
+
+    @property
+    def stacked(self) -> Any:
+        """PartitionSpec(None, "envs") on the same devices: [rows, num_envs, ...] (a replay buffer) split by
+        environment."""
+        from jax.sharding import NamedSharding, PartitionSpec
+
+        return NamedSharding(self.split.mesh, PartitionSpec(None, "envs"))
 
 
 def use_every_core() -> int:
@@ -68,8 +75,7 @@ def env_layout(num_envs: int) -> EnvLayout | None:
     if devices[0].platform != "cpu" or len(devices) < 2 or num_envs % len(devices):
         return None
     mesh = Mesh(np.array(devices), ("envs",))
-    return EnvLayout(NamedSharding(mesh, PartitionSpec("envs")), NamedSharding(mesh, PartitionSpec()), len(devices),
-                     NamedSharding(mesh, PartitionSpec(None, "envs")))
+    return EnvLayout(NamedSharding(mesh, PartitionSpec("envs")), NamedSharding(mesh, PartitionSpec()), len(devices))
 
 
 def split_batch(tree: Any, layout: EnvLayout | None) -> Any:

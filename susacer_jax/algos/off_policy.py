@@ -45,7 +45,7 @@ def split_by_env(env: VecEnv, stored: replay.ReplayState) -> replay.ReplayState:
 
     Kept after every write too: left to itself, XLA's partitioner chose a different layout for the buffer inside
     the training loop than at its ends and moved the whole buffer between them (SAC hopper, 64 envs, 20000 rows per
-    env, collection alone: 1949 env steps/s; split by environment: measured in README)."""
+    env, collection alone on 2 devices: 1949 env steps/s as XLA laid it out, 4431 split by environment)."""
     if env.layout is None:
         return stored
     return stored._replace(data=sharding.constrain(stored.data, env.layout.stacked))
