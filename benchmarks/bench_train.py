@@ -1,13 +1,18 @@
 """End-to-end training throughput: our SusACER trainer against Brax's own SAC trainer, same settings, same run.
 
 Brax hopper (generalized backend), 64 environments, one gradient step of batch 256 per vector step, MLPs 256-256,
-replay 1e6. Throughput is environment steps/s while learning, compilation and evaluation excluded: for us from the
-chunks after learning started (metrics.csv), for Brax its own ``training/sps`` of the last epoch. Prints one JSON line.
+replay 1e6, each side otherwise at its own defaults (ours: algo=susacer's embedded defaults; Brax: ``sac.train``'s).
+Throughput is environment steps/s while learning, compilation and evaluation excluded (train_compare.py: our
+chunks after the first, Brax's epochs after the first); the side that runs first alternates from seed to seed.
+Prints one JSON line.
 
-    python benchmarks/bench_train.py [--steps 300000] [--env hopper] [--backend generalized]
+    PYTHONPATH=. python benchmarks/bench_train.py [--steps 300000] [--envs hopper] [--seeds 0] [--host-devices 1]
+
+--host-devices 2 gives both sides two CPU devices: ours splits its physics, replay buffer and minibatches over
+them (envs/sharding.py), Brax's trainer pmaps. Before session 10 this script ran one seed, one device, with Brax's
+last epoch as its rate.
 """
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -15,37 +20,38 @@ from pathlib import Path
 import envs
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from train_compare import brax_sac, ours  # noqa: E402
+from train_compare import brax_sac, compare, comparison_parser, ours, use_host_devices  # noqa: E402
 
-NUM_ENVS, BATCH, LEARNING_STARTS = 64, 256, 10_240
+NUM_ENVS, BATCH, LEARNING_STARTS, EVALS = 64, 256, 10_240, 5
 
 
-def ours_susacer(env_name: str, backend: str, steps: int) -> dict:
+def ours_susacer(env_name: str, backend: str, steps: int, seed: int) -> dict:
     return ours([f"env={env_name}", f"env.backend={backend}", f"num_envs={NUM_ENVS}", f"total_timesteps={steps}",
-                 f"eval.interval={steps // 5}", f"algo.batch_size={BATCH}", f"algo.updates_per_step={1 / NUM_ENVS}",
-                 f"algo.learning_starts={LEARNING_STARTS}"])
+                 f"seed={seed}", f"eval.interval={steps // EVALS}", f"algo.batch_size={BATCH}",
+                 f"algo.updates_per_step={1 / NUM_ENVS}", f"algo.learning_starts={LEARNING_STARTS}"])
 
 
-def brax_defaults(env_name: str, backend: str, steps: int) -> dict:
+def brax_defaults(env_name: str, backend: str, steps: int, seed: int) -> dict:
     return brax_sac(env_name, backend, steps, num_envs=NUM_ENVS, num_eval_envs=5, batch_size=BATCH,
                     grad_updates_per_step=1, min_replay_size=LEARNING_STARTS, max_replay_size=1_000_000,
-                    num_evals=5, seed=0)
+                    num_evals=EVALS + 1, seed=seed)  # Brax's first evaluation is at step 0
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--steps", type=int, default=300_000)
-    parser.add_argument("--env", default="hopper")
-    parser.add_argument("--backend", default="generalized")
+    parser = comparison_parser(__doc__.split("\n")[0], default_steps=300_000)
+    parser.set_defaults(envs=["hopper"])
     args = parser.parse_args()
+    devices = use_host_devices(args.host_devices)
     envs.enable_compilation_cache()
-    result_ours = ours_susacer(args.env, args.backend, args.steps)
-    result_brax = brax_defaults(args.env, args.backend, args.steps)
-    print(json.dumps({
-        "benchmark": "train", "env": args.env, "backend": args.backend, "num_envs": NUM_ENVS, "batch": BATCH,
-        "steps": args.steps, "susacer": result_ours, "brax_sac": result_brax,
-        "ratio": result_ours["env_steps_per_s"] / result_brax["env_steps_per_s"], "target_ratio": 1.0,
-    }))
+    result = {"benchmark": "train", "backend": args.backend, "num_envs": NUM_ENVS, "host_devices": devices,
+              "batch": BATCH, "updates_per_vector_step": 1, "steps": args.steps, "seeds": args.seeds,
+              "ours": "susacer", "brax": "sac", "target_ratio": 1.0}
+    result |= compare(
+        args.envs, args.seeds,
+        lambda env_name, seed: ours_susacer(env_name, args.backend, args.steps, seed),
+        lambda env_name, seed: brax_defaults(env_name, args.backend, args.steps, seed),
+    )
+    print(json.dumps(result))
 
 
 if __name__ == "__main__":
