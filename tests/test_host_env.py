@@ -264,8 +264,11 @@ def test_workers_exit_when_the_parent_is_interrupted_or_killed(tmp_path, sig):
     script = tmp_path / "run.py"
     script.write_text(textwrap.dedent(WORKER_SCRIPT))
     env = {**os.environ, "PYTHONPATH": str(REPO), "JAX_PLATFORMS": "cpu"}
+    # A shell's background job (`cmd &`) starts with SIGINT ignored, and a child inherits that; Python then leaves
+    # Ctrl-C ignored. The script gets the default disposition back, so the test runs the same in any launcher.
     proc = subprocess.Popen(
-        [sys.executable, str(script)], cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
+        [sys.executable, str(script)], cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
         pids = [int(pid) for pid in proc.stdout.readline().split()]
