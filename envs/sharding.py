@@ -8,8 +8,8 @@ hopper generalized, 64 envs, 32-step scans, median of 7 rounds): 2320 env steps/
 
 The physics state is split, and it stays split from step to step (it is the scan's carry). What an agent
 reads from a step (observations, rewards, the end-of-episode flags) is gathered whole onto every device, so the
-agent acts the same on every device. Gathering the physics state as well after every
-step cancelled the gain (2144 vs 2216 env steps/s). The agents' minibatches are split too (:func:`split_batch`):
+agent acts the same on every device. Gathering the physics state as well after every step cancelled the gain
+(2144 vs 2216 env steps/s). The agents' minibatches are split too (:func:`split_batch`):
 each device computes the loss and gradients of its share of a minibatch, XLA sums the gradients across the devices,
 and the optimiser step runs on every device. Measured on the same 2 cores (hopper, 64 envs of replay, batch 256,
 MLPs 256-256, median of 7 rounds of 64 updates): SAC 24.3 ms per update with the minibatch whole, 14.9 split;

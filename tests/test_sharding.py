@@ -105,10 +105,9 @@ UPDATE_SCRIPT = textwrap.dedent("""
         state = jax.jit(split.init)(jax.random.PRNGKey(0), hyper)
         state = jax.jit(lambda s: jax.lax.scan(lambda s, _: split.collect_step(s), s, None, length=12)[0])(state)
         out["buffer_spec"] = str(state.replay.data.obs.sharding.spec)  # [rows, num_envs, obs_dim]
-        step = lambda agent: agent.update
         results, reduces = {}, {}
         for label, agent in (("split", split), ("whole", whole)):
-            compiled = jax.jit(step(agent)).lower(state).compile()
+            compiled = jax.jit(agent.update).lower(state).compile()
             # the [32, 32] hidden layer's gradient summed across the devices: the minibatch was split
             lines = compiled.as_text().splitlines()
             reduces[label] = any("all-reduce(" in line and "f32[32,32]" in line for line in lines)
