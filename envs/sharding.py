@@ -9,18 +9,20 @@ hopper generalized, 64 envs, 32-step scans, median of 7 rounds): 2320 env steps/
 The physics state is split, and it stays split from step to step (it is the scan's carry). What an agent
 reads from a step (observations, rewards, the end-of-episode flags) is gathered whole onto every device, so the
 agent acts the same on every device. Gathering the physics state as well after every step cancelled the gain
-(2144 vs 2216 env steps/s). The agents' minibatches are split too (:func:`split_batch`):
-each device computes the loss and gradients of its share of a minibatch, XLA sums the gradients across the devices,
-and the optimiser step runs on every device. Measured on the same 2 cores (hopper, 64 envs of replay, batch 256,
-MLPs 256-256, median of 7 rounds of 64 updates): SAC 24.3 ms per update with the minibatch whole, 14.9 split;
-SusACER (n 4) 18.5 and 12.7. The replay buffer ([rows, num_envs, ...]) is split by environment as the physics is
-(``EnvLayout.stacked``, used by ``susacer_jax.algos.off_policy.split_by_env``).
+(2144 vs 2216 env steps/s). The replay buffer ([rows, num_envs, ...]) is split by environment as the physics is
+(``EnvLayout.stacked``, used by ``susacer_jax.algos.off_policy.split_by_env``), and the off-policy updates are data
+parallel as Brax's trainers are (:func:`mean_over_devices`): each device samples its share of a minibatch from its
+own environments' columns, computes the loss and gradients of that share, the gradients are averaged across the
+devices, and the optimiser step runs on every device. Measured on the same 2 cores (64 envs of replay, batch 256,
+MLPs 256-256, median of 10 rounds of 32 updates, session 11): SAC hopper 11.1 ms per update with the minibatch
+sampled whole and split along its batch axis by XLA's partitioner, 10.3 sampled per device; SusACER (n 4) 10.5 and
+8.6; SAC halfcheetah 12.3 and 11.1 (8 rounds). (Session 9, whole on every device against split by the partitioner:
+SAC 24.3 and 14.9, SusACER 18.5 and 12.7.)
 
 The split does not change an environment's numbers: 30 hopper steps with resets, split over 2 devices and on one,
-agree to the last bit (tests/test_sharding.py). A whole training run differs in the last bits from a one-device
-run, because a split minibatch sums its losses and gradients in another order, and training amplifies the
-difference. A run is reproducible for a given device count; XLA_FLAGS=--xla_force_host_platform_device_count=1
-turns the split off.
+agree to the last bit (tests/test_sharding.py). A whole training run differs from a one-device run: a split
+minibatch is drawn per device (another random stream) and its gradients are summed in another order. A run is
+reproducible for a given device count; XLA_FLAGS=--xla_force_host_platform_device_count=1 turns the split off.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ import os
 from typing import Any, NamedTuple
 
 HOST_DEVICE_FLAG = "--xla_force_host_platform_device_count"
+ENV_AXIS = "envs"  # the mesh axis the environments are split along
 
 
 class EnvLayout(NamedTuple):
@@ -45,7 +48,7 @@ class EnvLayout(NamedTuple):
         environment."""
         from jax.sharding import NamedSharding, PartitionSpec
 
-        return NamedSharding(self.split.mesh, PartitionSpec(None, "envs"))
+        return NamedSharding(self.split.mesh, PartitionSpec(None, ENV_AXIS))
 
 
 def use_every_core() -> int:
@@ -74,19 +77,32 @@ def env_layout(num_envs: int) -> EnvLayout | None:
     devices = jax.devices()
     if devices[0].platform != "cpu" or len(devices) < 2 or num_envs % len(devices):
         return None
-    mesh = Mesh(np.array(devices), ("envs",))
-    return EnvLayout(NamedSharding(mesh, PartitionSpec("envs")), NamedSharding(mesh, PartitionSpec()), len(devices))
+    mesh = Mesh(np.array(devices), (ENV_AXIS,))
+    return EnvLayout(NamedSharding(mesh, PartitionSpec(ENV_AXIS)), NamedSharding(mesh, PartitionSpec()), len(devices))
 
 
-def split_batch(tree: Any, layout: EnvLayout | None) -> Any:
-    """A minibatch ``tree`` (leaves [batch, ...]) split along its leading axis over ``layout``'s devices (inside
-    jit), so that each device computes the loss and gradients of its share; XLA then sums the gradients across
-    devices. Unchanged when ``layout`` is None or a leading axis does not divide evenly."""
+def mean_over_devices(fn: Any, layout: EnvLayout, columns: Any, whole: Any) -> Any:
+    """``fn(columns, whole, device)`` run on every device of ``layout``, its outputs averaged over the devices.
+
+    columns: a pytree of [rows, num_envs, ...] leaves split by environment (``EnvLayout.stacked``); each device's call
+    sees its own environments' columns, [rows, num_envs / devices, ...], and nothing moves between devices.
+    whole: a pytree every device holds whole (parameters, scalars, keys). device: [] int32, this device's index.
+    fn returns a pytree of float arrays, each a mean over that device's share (a loss, a gradient); the result is
+    their mean over the devices, whole on every device: with equal shares, the mean over the whole minibatch.
+    """
     import jax
+    from jax.sharding import PartitionSpec
 
-    if layout is None or any(leaf.shape[0] % layout.devices for leaf in jax.tree.leaves(tree)):
-        return tree
-    return constrain(tree, layout.split)
+    def on_device(columns, whole):
+        return jax.lax.pmean(fn(columns, whole, jax.lax.axis_index(ENV_AXIS)), ENV_AXIS)
+
+    specs = (jax.tree.map(lambda _: PartitionSpec(None, ENV_AXIS), columns),
+             jax.tree.map(lambda _: PartitionSpec(), whole))
+    # check_vma=False: with JAX's replication checks on, differentiating inside fn with respect to a whole input
+    # (the parameters) sums the gradient over the devices already (the transpose of its implicit broadcast), so
+    # the pmean above would return the sum (tests/test_sharding.py compares with the mean worked out by hand).
+    return jax.shard_map(on_device, mesh=layout.split.mesh, in_specs=specs, out_specs=PartitionSpec(),
+                         check_vma=False)(columns, whole)
 
 
 def constrain(tree: Any, sharding: Any) -> Any:

@@ -84,13 +84,13 @@ def test_split_env_keeps_the_physics_split_and_steps_as_the_unsplit_one():
 
 
 UPDATE_SCRIPT = textwrap.dedent("""
-    import dataclasses, json, sys
+    import dataclasses, json, re, sys
     import jax, jax.numpy as jnp, numpy as np
     import envs
-    from susacer_jax.algos import acer, sac
+    from susacer_jax import replay
+    from susacer_jax.algos import acer, off_policy, sac
 
     split_env = envs.make("inverted_pendulum", "generalized", num_envs=4, episode_length=20, spread=True)
-    whole_env = dataclasses.replace(split_env, layout=None)  # the same physics; the agent's minibatch not split
     small = dict(hidden_sizes=(32, 32), batch_size=16, capacity_per_env=64, learning_starts=0)
     agents = {
         "sac": (sac.make_sac, sac.SacConfig(**small), sac.make_hyper(
@@ -101,44 +101,66 @@ UPDATE_SCRIPT = textwrap.dedent("""
     out = {}
     for name in sys.argv[1:]:
         make, config, hyper = agents[name]
-        split, whole = make(split_env, config), make(whole_env, config)
-        state = jax.jit(split.init)(jax.random.PRNGKey(0), hyper)
-        state = jax.jit(lambda s: jax.lax.scan(lambda s, _: split.collect_step(s), s, None, length=12)[0])(state)
+        agent = make(split_env, config)
+        if name == "sac":
+            sample, gradients = replay.sample_transitions, agent.gradients
+        else:
+            sample = lambda buffer, key, size: replay.sample(buffer, key, size, 4)
+            gradients = lambda learner, batch, _: agent.gradients(learner, batch)
+        state = jax.jit(agent.init)(jax.random.PRNGKey(0), hyper)
+        state = jax.jit(lambda s: jax.lax.scan(lambda s, _: agent.collect_step(s), s, None, length=12)[0])(state)
         out["buffer_spec"] = str(state.replay.data.obs.sharding.spec)  # [rows, num_envs, obs_dim]
-        results, reduces = {}, {}
-        for label, agent in (("split", split), ("whole", whole)):
-            compiled = jax.jit(agent.update).lower(state).compile()
-            # the [32, 32] hidden layer's gradient summed across the devices: the minibatch was split
-            lines = compiled.as_text().splitlines()
-            reduces[label] = any("all-reduce(" in line and "f32[32,32]" in line for line in lines)
-            results[label] = compiled(state)
-        (split_state, split_metrics), (whole_state, whole_metrics) = results["split"], results["whole"]
-        params = lambda s: jax.tree.leaves((s.actor_params, s.critic_params))
+        sample_key, gradient_key = jax.random.split(jax.random.PRNGKey(7))
+        split = jax.jit(lambda s: off_policy.minibatch_gradients(split_env, s, 16, sample, gradients, sample_key,
+                                                                 gradient_key)).lower(state).compile()
+        got = split(state)
+
+        # By hand, on whole arrays: device d draws 8 samples from its own environments' columns (2d, 2d + 1) with
+        # fold_in(key, d); the result is the mean of the two halves' gradients.
+        learner = state._replace(**{field: None for field in off_policy.PER_ENV_FIELDS})
+        def half(d):
+            columns = jax.tree.map(lambda x: x[:, 2 * d:2 * d + 2], state.replay.data)
+            batch = sample(state.replay._replace(data=columns), jax.random.fold_in(sample_key, d), 8)
+            return gradients(learner, batch, jax.random.fold_in(gradient_key, d))
+        halves = [jax.jit(lambda s, d=d: half(d))(state) for d in (0, 1)]
+        expected = jax.tree.map(lambda a, b: (a + b) / 2, *halves)
+        # the relative error of each leaf against its largest entry
+        errors = [float(jnp.max(jnp.abs(a - b)) / jnp.maximum(jnp.max(jnp.abs(b)), 1e-6))
+                  for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(expected))]
+        # the halves differ (each device sampled its own data), so matching their mean is not matching either half
+        half_gap = max(float(jnp.max(jnp.abs(a - b))) for a, b in zip(jax.tree.leaves(halves[0]), jax.tree.leaves(got)))
+
+        compiled = jax.jit(agent.update).lower(state).compile()
+        lines = compiled.as_text().splitlines()
+        new_state, _ = compiled(state)
         out[name] = {
-            "all_reduce": reduces,
-            "metric_rel": max(float(abs(split_metrics[k] - whole_metrics[k]) / max(abs(whole_metrics[k]), 1.0))
-                              for k in whole_metrics if whole_metrics[k].dtype != bool),
-            "param_abs": max(float(jnp.max(jnp.abs(a - b))) for a, b in zip(params(split_state), params(whole_state))),
-            "param_moved": max(float(jnp.max(jnp.abs(a - b))) for a, b in zip(params(split_state), params(state))),
+            "relative_error": max(errors),
+            "half_gap": half_gap,
+            # the [32, 32] hidden layer's gradient averaged across the devices
+            "all_reduce": any("all-reduce(" in line and "f32[32,32]" in line for line in lines),
+            # no collective moves a [64 rows, ...] block of the buffer between devices
+            "buffer_moved": any(re.search(r"(all-gather|all-to-all|collective-permute)\\(", line) and "[64," in line
+                                for line in lines),
+            "param_moved": max(float(jnp.max(jnp.abs(a - b))) for a, b in zip(
+                jax.tree.leaves((new_state.actor_params, new_state.critic_params)),
+                jax.tree.leaves((state.actor_params, state.critic_params)))),
         }
     print(json.dumps(out))
 """)
 
 
 @pytest.mark.parametrize("algo", ["sac", pytest.param("acer", marks=pytest.mark.slow)])
-def test_split_minibatch_sums_gradients_over_devices_and_matches_the_unsplit_update(algo):
-    """Two forced CPU devices: SAC's and ACER's update with their minibatch split over the devices
-    (``sharding.split_batch``) compile to a program that sums the hidden layer's gradient across the devices (each
-    device computes the loss and gradients of its half), and give the same losses and parameters as the unsplit
-    update, which sums no gradient across devices; the replay buffer is split by environment. SAC runs by default,
-    ACER (a subprocess of about a minute) in the slow suite.
+def test_split_update_samples_each_devices_environments_and_averages_their_gradients(algo):
+    """Two forced CPU devices, 4 environments: SAC's and ACER's minibatch gradients (``off_policy.
+    minibatch_gradients``) equal, by hand on whole arrays, the mean of two halves, half h drawn from environments
+    2h and 2h + 1 with the key folded with h; the update's program averages the hidden layer's gradient across the
+    devices, never moves a block of the replay buffer between them, and moves the parameters. The buffer is split
+    by environment. SAC runs by default, ACER (a subprocess of about a minute) in the slow suite.
 
-    Tolerances: the split only reorders float32 sums over a minibatch of 16, so losses agree to 1e-4 relative to
-    max(|loss|, 1) (16 roundings of 6e-8 each is 1e-6; the margin is for the nonlinear losses; the floor of 1 is
-    for losses near 0, whose rounding is absolute). Adam's first step moves a parameter by about
-    lr * g / (|g| + eps), whose change under a relative gradient error r is at most lr * r / 4; with r <= 1e-2 and
-    lr <= 3e-4 that is under 1e-6, plus the float32 rounding of the parameter itself (about 6e-8 at |p| ~ 1). A
-    device's half of the minibatch lost or counted twice would move the losses by far more.
+    Tolerance: both sides do the same float32 arithmetic on the same 8 samples per half, which XLA may vectorise
+    differently on one device than on two; 1e-4 of each leaf's largest entry leaves 100x the rounding of sums over
+    8 terms. A half counted twice, a sum instead of a mean, or both devices drawing from the same columns or with
+    the same key would change the result by about the size of the gradient itself (``half_gap``).
     """
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
     done = subprocess.run([sys.executable, "-c", UPDATE_SCRIPT, algo], cwd=REPO, env=env, capture_output=True,
@@ -146,9 +168,9 @@ def test_split_minibatch_sums_gradients_over_devices_and_matches_the_unsplit_upd
     assert done.returncode == 0, done.stderr[-3000:]
     out = json.loads(done.stdout.strip().splitlines()[-1])
     figures = out[algo]
-    assert figures["all_reduce"] == {"split": True, "whole": False}, figures
-    assert figures["metric_rel"] <= 1e-4, figures
-    assert figures["param_abs"] <= 2e-6, figures
+    assert figures["relative_error"] <= 1e-4, figures
+    assert figures["half_gap"] >= 1e-3, figures  # the comparison can tell the mean from one half
+    assert figures["all_reduce"] and not figures["buffer_moved"], figures
     assert figures["param_moved"] >= 1e-5, figures  # the update did change the parameters
     # the replay buffer is split by environment, as the physics is
     assert out["buffer_spec"] in ("P(None, 'envs')", "PartitionSpec(None, 'envs')"), out

@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from envs import EnvState, VecEnv, sharding
+from envs import EnvState, VecEnv
 from susacer_jax import losses, replay, sustain
 from susacer_jax.algos import off_policy
 from susacer_jax.algos.common import swept_arrays
@@ -153,9 +153,15 @@ class Acer:
     def update(self, state: TrainState) -> tuple[TrainState, dict]:
         """One gradient step of actor and critic on a fresh minibatch, with Adam."""
         key, sample_key = jax.random.split(state.key)
-        batch = replay.sample(state.replay, sample_key, self.config.batch_size, self.config.n)
-        batch = sharding.split_batch(batch, self.env.layout)  # each device computes its share of the minibatch
-        actor_grads, critic_grads, metrics = self.gradients(state, batch)
+        actor_grads, critic_grads, metrics = off_policy.minibatch_gradients(
+            self.env,
+            state,
+            self.config.batch_size,
+            lambda buffer, key, batch_size: replay.sample(buffer, key, batch_size, self.config.n),
+            lambda learner, batch, _: self.gradients(learner, batch),  # SusACER's gradients draw no noise
+            sample_key,
+            sample_key,
+        )
         actor_params, actor_opt_state = self._adam_step(
             state.actor_params, state.actor_opt_state, actor_grads, state.hyper.actor_lr
         )

@@ -51,6 +51,42 @@ def split_by_env(env: VecEnv, stored: replay.ReplayState) -> replay.ReplayState:
     return stored._replace(data=sharding.constrain(stored.data, env.layout.stacked))
 
 
+# Fields of an off-policy TrainState that hold one entry per environment: split over the devices with the physics,
+# and never read by a gradient step except through its minibatch.
+PER_ENV_FIELDS = ("replay", "env_state", "sustain", "episode_return")
+
+
+def minibatch_gradients(env: VecEnv, state, batch_size: int, sample: Callable, gradients: Callable,
+                        sample_key: jax.Array, gradient_key: jax.Array) -> Any:
+    """``gradients(learner, batch, gradient_key)`` on a minibatch ``sample(state.replay, sample_key, batch_size)``.
+
+    learner: ``state`` without its per-environment fields (``PER_ENV_FIELDS`` set to None): parameters, optimiser
+    states, counters, hyperparameters. gradients returns a pytree of means over the minibatch (gradients, metrics).
+
+    On one device, exactly that. Where the environments are split over several devices (``env.layout``) and their
+    count divides ``batch_size``, data parallel as Brax's trainers are (``sharding.mean_over_devices``): device d
+    draws batch_size / devices samples from its own environments' columns of the buffer with
+    ``fold_in(sample_key, d)``, computes ``gradients`` on them with ``fold_in(gradient_key, d)``, and the results
+    are averaged over the devices. The minibatch is then stratified by device (each device's environments give
+    exactly their share): every stored step is still drawn with the same probability when the sampler is uniform
+    over stored steps (SAC), and agent-step starts (SusACER) are uniform within each device's environments, whose
+    agent-step counts differ only by the sustain process's noise. Sampling the whole minibatch and letting XLA's
+    partitioner split it was slower (envs/sharding.py: SusACER 10.5 against 8.6 ms per update on 2 devices).
+    """
+    learner = state._replace(**{field: None for field in PER_ENV_FIELDS})
+    layout = env.layout
+    if layout is None or batch_size % layout.devices:
+        return gradients(learner, sample(state.replay, sample_key, batch_size), gradient_key)
+
+    def on_device(data, whole, device):
+        learner, buffer, sample_key, gradient_key = whole
+        batch = sample(buffer._replace(data=data), jax.random.fold_in(sample_key, device), batch_size // layout.devices)
+        return gradients(learner, batch, jax.random.fold_in(gradient_key, device))
+
+    whole = (learner, state.replay._replace(data=None), sample_key, gradient_key)
+    return sharding.mean_over_devices(on_device, layout, state.replay.data, whole)
+
+
 def collect_step(env: VecEnv, state, policy: Policy, p: jax.Array, hold_limit: int) -> tuple[Any, dict]:
     """One vector step: the behaviour policy's candidate, the sustain decision (keep the held action with
     probability 1 - p; new at episode starts and after ``hold_limit`` steps), env step, replay add, episode returns.

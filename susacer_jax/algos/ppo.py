@@ -263,9 +263,10 @@ class Ppo:
         carry: (trainable, opt_state, stopped []); returns the new carry and (applied [], diagnostics).
         """
 
-        # The minibatch is not split over devices (envs/sharding.split_batch), unlike SAC's and SusACER's: with
+        # The minibatch is not split over devices, unlike SAC's and SusACER's (off_policy.minibatch_gradients): with
         # 64-64 networks and 80 minibatches per rollout the cross-device sums cost more than they save (hopper,
-        # 64 envs, minibatch 256, 2 devices: 3973 env steps/s split against 4800 whole, median of 6 rounds). A
+        # 64 envs, minibatch 256, 2 devices, split along its batch axis by XLA's partitioner: 3973 env steps/s
+        # split against 4800 whole, median of 6 rounds). A
         # shuffle within each device's own environments, so that no sample moves between devices (Brax's pmapped
         # layout), did not help either: one rollout's update (10 x 8 minibatches) took 104 ms split, 86 ms whole.
         def step(carry):

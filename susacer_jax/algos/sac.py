@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from envs import EnvState, VecEnv, sharding
+from envs import EnvState, VecEnv
 from susacer_jax import replay, sac_losses, sustain
 from susacer_jax.algos import off_policy
 from susacer_jax.algos.common import swept_arrays
@@ -182,9 +182,9 @@ class Sac:
     def update(self, state: TrainState) -> tuple[TrainState, dict]:
         """One gradient step of critics, actor and temperature (Adam), then the Polyak step of the targets."""
         key, sample_key, noise_key = jax.random.split(state.key, 3)
-        batch = replay.sample_transitions(state.replay, sample_key, self.config.batch_size)
-        batch = sharding.split_batch(batch, self.env.layout)  # each device computes its share of the minibatch
-        critic_grads, actor_grads, alpha_grad, metrics = self.gradients(state, batch, noise_key)
+        critic_grads, actor_grads, alpha_grad, metrics = off_policy.minibatch_gradients(
+            self.env, state, self.config.batch_size, replay.sample_transitions, self.gradients, sample_key, noise_key
+        )
         hyper = state.hyper
         critic_params, critic_opt_state = off_policy.adam_step(
             self.optimizer, state.critic_params, state.critic_opt_state, critic_grads, hyper.critic_lr
