@@ -128,8 +128,13 @@ def test_sigkill_at_a_random_moment_then_resume_gives_the_same_evaluations(tmp_p
     assert match, resumed.stdout
     assert int(match.group(1)) >= evaluated[-1] - 400  # at most one evaluation interval of work lost
 
+    # The reference runs through the CLI as well: the CLI splits a run over one CPU device per core, and a split run
+    # draws its minibatches per device (off_policy.minibatch_gradients), so it repeats exactly only for the same
+    # device count (this test process has one device).
     uninterrupted = tmp_path / "uninterrupted"
-    train_module.train(compose_config(*overrides), uninterrupted, log=QUIET)
+    command = [sys.executable, "-m", "susacer_jax.train", *overrides, f"hydra.run.dir={uninterrupted}"]
+    reference = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert reference.returncode == 0, reference.stderr[-3000:]
     assert (run_dir / "evaluations.csv").read_text() == (uninterrupted / "evaluations.csv").read_text()
 
 
