@@ -84,10 +84,9 @@ def test_split_env_keeps_the_physics_split_and_steps_as_the_unsplit_one():
 
 
 UPDATE_SCRIPT = textwrap.dedent("""
-    import dataclasses, json, re, sys
+    import json, re, sys
     import jax, jax.numpy as jnp, numpy as np
     import envs
-    from susacer_jax import replay
     from susacer_jax.algos import acer, off_policy, sac
 
     split_env = envs.make("inverted_pendulum", "generalized", num_envs=4, episode_length=20, spread=True)
@@ -102,11 +101,7 @@ UPDATE_SCRIPT = textwrap.dedent("""
     for name in sys.argv[1:]:
         make, config, hyper = agents[name]
         agent = make(split_env, config)
-        if name == "sac":
-            sample, gradients = replay.sample_transitions, agent.gradients
-        else:
-            sample = lambda buffer, key, size: replay.sample(buffer, key, size, 4)
-            gradients = lambda learner, batch, _: agent.gradients(learner, batch)
+        sample, gradients = agent.sample_minibatch, agent.gradients  # what the agent's update hands over
         state = jax.jit(agent.init)(jax.random.PRNGKey(0), hyper)
         state = jax.jit(lambda s: jax.lax.scan(lambda s, _: agent.collect_step(s), s, None, length=12)[0])(state)
         out["buffer_spec"] = str(state.replay.data.obs.sharding.spec)  # [rows, num_envs, obs_dim]

@@ -138,8 +138,14 @@ class Acer:
         return off_policy.collect_step(self.env, state, policy, schedule.p, self.config.n)
 
     # ---- learning ------------------------------------------------------------------------------------------
-    def gradients(self, state: TrainState, batch: replay.Trajectories) -> tuple[Any, Any, dict]:
-        """Actor and critic gradients of one minibatch (see ``acer_gradients``)."""
+    def sample_minibatch(self, buffer: replay.ReplayState, key: jax.Array, batch_size: int) -> replay.Trajectories:
+        """``batch_size`` n-step trajectories starting at uniformly drawn agent steps (``replay.sample``)."""
+        return replay.sample(buffer, key, batch_size, self.config.n)
+
+    def gradients(self, state: TrainState, batch: replay.Trajectories, key: jax.Array | None = None
+                  ) -> tuple[Any, Any, dict]:
+        """Actor and critic gradients of one minibatch (see ``acer_gradients``). ``key`` is unused (SusACER's
+        gradients draw no noise); it is there so SAC's and SusACER's gradients share one signature."""
         return acer_gradients(
             self.actor.apply,
             self.critic.apply,
@@ -154,13 +160,7 @@ class Acer:
         """One gradient step of actor and critic on a fresh minibatch, with Adam."""
         key, sample_key = jax.random.split(state.key)
         actor_grads, critic_grads, metrics = off_policy.minibatch_gradients(
-            self.env,
-            state,
-            self.config.batch_size,
-            lambda buffer, key, batch_size: replay.sample(buffer, key, batch_size, self.config.n),
-            lambda learner, batch, _: self.gradients(learner, batch),  # SusACER's gradients draw no noise
-            sample_key,
-            sample_key,
+            self.env, state, self.config.batch_size, self.sample_minibatch, self.gradients, sample_key, sample_key
         )
         actor_params, actor_opt_state = self._adam_step(
             state.actor_params, state.actor_opt_state, actor_grads, state.hyper.actor_lr

@@ -266,9 +266,9 @@ class Ppo:
         # The minibatch is not split over devices, unlike SAC's and SusACER's (off_policy.minibatch_gradients): with
         # 64-64 networks and 80 minibatches per rollout the cross-device sums cost more than they save (hopper,
         # 64 envs, minibatch 256, 2 devices, split along its batch axis by XLA's partitioner: 3973 env steps/s
-        # split against 4800 whole, median of 6 rounds). A
-        # shuffle within each device's own environments, so that no sample moves between devices (Brax's pmapped
-        # layout), did not help either: one rollout's update (10 x 8 minibatches) took 104 ms split, 86 ms whole.
+        # split against 4800 whole, median of 6 rounds). A shuffle within each device's own environments, so that
+        # no sample moves between devices (Brax's pmapped layout), did not help either: one rollout's update
+        # (10 x 8 minibatches) took 104 ms split, 86 ms whole.
         def step(carry):
             trainable, opt_state, _ = carry
             grads, info = jax.grad(self.loss, has_aux=True)(trainable, obs_stats, minibatch, hyper)

@@ -142,6 +142,10 @@ class Sac:
         p = self.new_action_probability(state.env_steps, state.hyper)
         return off_policy.collect_step(self.env, state, policy, p, self.config.hold_limit)
 
+    def sample_minibatch(self, buffer: replay.ReplayState, key: jax.Array, batch_size: int) -> replay.Transition:
+        """``batch_size`` single transitions drawn uniformly over the stored steps (``replay.sample_transitions``)."""
+        return replay.sample_transitions(buffer, key, batch_size)
+
     def gradients(self, state: TrainState, batch: replay.Transition, key: jax.Array) -> tuple[Any, Any, Any, dict]:
         """Critic, actor and temperature gradients on a minibatch of B transitions, all at the current parameters."""
         hyper = state.hyper
@@ -183,7 +187,7 @@ class Sac:
         """One gradient step of critics, actor and temperature (Adam), then the Polyak step of the targets."""
         key, sample_key, noise_key = jax.random.split(state.key, 3)
         critic_grads, actor_grads, alpha_grad, metrics = off_policy.minibatch_gradients(
-            self.env, state, self.config.batch_size, replay.sample_transitions, self.gradients, sample_key, noise_key
+            self.env, state, self.config.batch_size, self.sample_minibatch, self.gradients, sample_key, noise_key
         )
         hyper = state.hyper
         critic_params, critic_opt_state = off_policy.adam_step(
