@@ -104,7 +104,7 @@ def filled_state(agent, obs_dim: int, action_dim: int, capacity: int = 20_000) -
 
 def update_agent(n: int, action_dim: int):
     """SusACER at the benchmark's shapes; the update needs no environment, only its action size."""
-    spec = types.SimpleNamespace(action_size=action_dim, num_envs=1)
+    spec = types.SimpleNamespace(action_size=action_dim, num_envs=1, layout=None)  # one device, no split
     return make_acer(spec, AcerConfig(n=n, batch_size=BATCH, hidden_sizes=HIDDEN))
 
 

@@ -59,3 +59,20 @@ def test_compare_alternates_which_side_runs_first_and_keeps_each_seeds_result():
     assert row["ours"]["env_steps_per_s"] == 101.0 and row["brax"]["env_steps_per_s"] == 201.0
     assert row["steps_per_s_ratio"] == 101.0 / 201.0
     assert row["ours"]["final_returns"] == row["brax"]["final_returns"] == [0.0, 1.0, 2.0]
+
+
+def test_update_benchmark_programs_run_and_move_the_parameters():
+    # bench_update.py builds its agent from a stand-in env spec; session 11's data-parallel update read
+    # ``env.layout``, which the spec lacked, and the benchmark failed before timing anything. This runs both of its
+    # programs (the whole update and the networks alone) for two iterations at the benchmark's shapes.
+    import jax
+    import numpy as np
+    from bench_update import networks_scan, update_scan
+
+    for build in (update_scan, networks_scan):
+        body, carry = build(4)
+        after = jax.jit(lambda c, body=body: jax.lax.scan(body, c, None, length=2)[0])(carry)
+        before_leaves, after_leaves = jax.tree.leaves(carry), jax.tree.leaves(after)
+        assert all(np.all(np.isfinite(np.asarray(x))) for x in after_leaves if np.issubdtype(x.dtype, np.floating))
+        pairs = zip(before_leaves, after_leaves, strict=True)
+        assert any(not np.array_equal(np.asarray(a), np.asarray(b)) for a, b in pairs)
