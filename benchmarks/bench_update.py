@@ -17,23 +17,35 @@ floor and the update sample the same stretch of this shared, noisy machine. Repo
 (``ratio_to_floor``) and the median over rounds of each round's time against that round's floor (``*_median``).
 Prints one JSON line.
 
-    python benchmarks/bench_update.py [--iters 100] [--rounds 10]
+The update runs as the trainer runs it on this machine: with one CPU device per core (``--host-devices``, default
+every core, as ``train.py`` sets up) the buffer is split by environment over the devices and each device samples and
+differentiates its share of the minibatch (``off_policy.minibatch_gradients``); the networks alone are split the
+same way. ``--host-devices 1`` times the one-device update of sessions 2-11. Session 12, back to back, 4 rounds
+each, 1 / 2 / 1 / 2 devices: n 4 1.76, 1.76, 1.78, 1.72x the floor (median of rounds), n 8 1.72, 1.59, 1.80,
+1.63x; the networks alone 1.41-1.58x. The split neither helps nor hurts the update at these shapes here.
+
+    python benchmarks/bench_update.py [--iters 100] [--rounds 10] [--host-devices N]
 """
 
 import argparse
 import json
+import os
 import types
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from measure import cpu_description, interleaved_seconds, stopwatch
+from train_compare import use_host_devices
 
+from envs import sharding
 from susacer_jax import replay as replay_lib
 from susacer_jax.algos.acer import AcerConfig, TrainState, make_acer, make_hyper
+from susacer_jax.algos.off_policy import split_by_env
 from susacer_jax.sustain import init_sustain_state
 
 OBS_DIM, ACTION_DIM, HIDDEN, BATCH = 28, 8, (256, 256), 256
+NUM_ENVS = 64  # environment columns of the buffer (the trainer's num_envs)
 
 
 def mlp_forward_flops(sizes: list[int]) -> int:
@@ -65,10 +77,13 @@ def matmul_timer(size: int = 1024, iters: int = 20):
     return stopwatch(lambda: chain(a).block_until_ready()), 2 * size**3 * iters
 
 
-def filled_state(agent, obs_dim: int, action_dim: int, capacity: int = 20_000) -> TrainState:
-    """A train state whose buffer holds random steps (a quarter of them agent steps), as after warm-up."""
+def filled_state(agent, obs_dim: int, action_dim: int, rows: int = 20_000) -> TrainState:
+    """A train state whose buffer holds ``rows`` random steps (a quarter of them agent steps), as after warm-up,
+    spread over ``agent.env.num_envs`` environment columns and laid out as the trainer lays it out (split by
+    environment over the CPU devices when the agent's env has a layout)."""
     keys = jax.random.split(jax.random.PRNGKey(1), 6)
-    shape = (capacity, 1)
+    num_envs = agent.env.num_envs
+    shape = (rows // num_envs, num_envs)
     data = replay_lib.Transition(
         obs=jax.random.normal(keys[0], shape + (obs_dim,)),
         action=jax.random.normal(keys[1], shape + (action_dim,)),
@@ -81,37 +96,53 @@ def filled_state(agent, obs_dim: int, action_dim: int, capacity: int = 20_000) -
         log_prob=jnp.full(shape, -5.0),
         p=jnp.full(shape, 0.5),
     )
-    buffer = replay_lib.ReplayState(data=data, cursor=jnp.zeros((), jnp.int32), size=jnp.asarray(capacity, jnp.int32))
+    buffer = replay_lib.ReplayState(data=data, cursor=jnp.zeros((), jnp.int32), size=jnp.asarray(shape[0], jnp.int32))
     obs = jnp.zeros((1, obs_dim))
     actor_params = agent.actor.init(jax.random.PRNGKey(2), obs)
     critic_params = agent.critic.init(jax.random.PRNGKey(3), obs)
-    return TrainState(
+    state = TrainState(
         actor_params=actor_params,
         critic_params=critic_params,
         actor_opt_state=agent.optimizer.init(actor_params),
         critic_opt_state=agent.optimizer.init(critic_params),
-        replay=buffer,
+        replay=whole_on_devices(split_by_env(agent.env, buffer), agent.env.layout, keep=("data",)),
         env_state=None,
-        sustain=init_sustain_state(1, action_dim),
-        episode_return=jnp.zeros((1,)),
+        sustain=init_sustain_state(num_envs, action_dim),
+        episode_return=jnp.zeros((num_envs,)),
         env_steps=jnp.asarray(20_000, jnp.int32),
         updates=jnp.zeros((), jnp.int32),
         key=jax.random.PRNGKey(4),
         hyper=make_hyper(e0=2.0, te=3e5, actor_lr=3e-5, critic_lr=1e-4, b=3.0, sigma0=0.4, gamma=0.99,
                          bound_penalty=0.1),
     )
+    return whole_on_devices(state, agent.env.layout, keep=("replay",))
+
+
+def whole_on_devices(tree, layout, keep: tuple[str, ...] = ()):
+    """Every leaf of ``tree`` (a NamedTuple) held whole on each device of ``layout``, but the fields named in
+    ``keep`` (already laid out); unchanged on one device (layout None)."""
+    if layout is None:
+        return tree
+    return tree._replace(**{field: jax.device_put(value, layout.whole) for field, value in tree._asdict().items()
+                            if field not in keep})
 
 
 def update_agent(n: int, action_dim: int):
-    """SusACER at the benchmark's shapes; the update needs no environment, only its action size."""
-    spec = types.SimpleNamespace(action_size=action_dim, num_envs=1, layout=None)  # one device, no split
+    """SusACER at the benchmark's shapes. The update needs no environment, only its action size, its number of
+    environment columns and their layout: NUM_ENVS columns, split over this process's CPU devices as the trainer
+    splits a run's environments (``envs.sharding.env_layout``; None on one device), so that on several devices the
+    update runs data parallel as in training (``off_policy.minibatch_gradients``)."""
+    spec = types.SimpleNamespace(action_size=action_dim, num_envs=NUM_ENVS, layout=sharding.env_layout(NUM_ENVS))
     return make_acer(spec, AcerConfig(n=n, batch_size=BATCH, hidden_sizes=HIDDEN))
 
 
 def scan_timer(body, carry, iters: int):
     """A jitted ``lax.scan(body, carry, length=iters)``, compiled and run once: returns ``run``, which times one
-    call in seconds, each call continuing from the last one's carry."""
-    compiled = jax.jit(lambda c: jax.lax.scan(body, c, None, length=iters)[0]).lower(carry).compile()
+    call in seconds, each call continuing from the last one's carry. Compiled as ``train.py`` compiles its chunk:
+    the carry donated and kept in its layout."""
+    layout = jax.tree.map(lambda x: x.sharding, carry)
+    compiled = jax.jit(lambda c: jax.lax.scan(body, c, None, length=iters)[0], donate_argnums=0,
+                       in_shardings=(layout,), out_shardings=layout).lower(carry).compile()
     state = {"carry": jax.block_until_ready(compiled(carry))}
 
     def step():
@@ -136,26 +167,41 @@ def networks_scan(n: int, obs_dim: int = OBS_DIM, action_dim: int = ACTION_DIM):
     """(body, carry) of a scan of the update's network evaluations alone (see the module docstring).
 
     Per iteration: actor vjp at [B] s_0 and forward at [B, n - 1] later observations; critic vjp at [B] s_0 and
-    forward at [B, n] (the later observations and the bootstrap one); the two backwards with unit cotangents.
+    forward at [B, n] (the later observations and the bootstrap one); the two backwards with unit cotangents. On
+    several devices each device evaluates its share of the batch and the gradients are averaged, as the update's.
     """
     agent = update_agent(n, action_dim)
+    layout = agent.env.layout
     keys = jax.random.split(jax.random.PRNGKey(5), 3)
-    obs = jax.random.normal(keys[0], (BATCH, n + 1, obs_dim))
-    params = (agent.actor.init(keys[1], obs[:1, 0]), agent.critic.init(keys[2], obs[:1, 0]))
+    obs = jax.random.normal(keys[0], (n + 1, BATCH, obs_dim))  # [n + 1, B, obs_dim]: split along B
+    params = (agent.actor.init(keys[1], obs[0, :1]), agent.critic.init(keys[2], obs[0, :1]))
 
-    def evaluate(carry, _):
-        actor_params, critic_params = carry
-        mean, actor_vjp = jax.vjp(lambda p: agent.actor.apply(p, obs[:, 0]), actor_params)
-        later_means = agent.actor.apply(actor_params, obs[:, 1:n])
-        value, critic_vjp = jax.vjp(lambda p: agent.critic.apply(p, obs[:, 0]), critic_params)
-        later_values = agent.critic.apply(critic_params, obs[:, 1:])
+    def gradients(obs, params):
+        actor_params, critic_params = params
+        mean, actor_vjp = jax.vjp(lambda p: agent.actor.apply(p, obs[0]), actor_params)
+        later_means = agent.actor.apply(actor_params, obs[1:n])
+        value, critic_vjp = jax.vjp(lambda p: agent.critic.apply(p, obs[0]), critic_params)
+        later_values = agent.critic.apply(critic_params, obs[1:])
         # The cotangents depend on every forward, so none of them is dead code.
         (actor_grads,) = actor_vjp(jnp.ones_like(mean) + 1e-9 * jnp.sum(later_means))
         (critic_grads,) = critic_vjp(jnp.ones_like(value) + 1e-9 * jnp.sum(later_values))
-        step = lambda p, g: p - 1e-9 * g  # noqa: E731  (keeps the parameters moving, as updates do)
-        return (jax.tree.map(step, actor_params, actor_grads), jax.tree.map(step, critic_params, critic_grads)), None
+        return actor_grads, critic_grads
 
-    return evaluate, params
+    def evaluate(carry, _):
+        params, obs = carry
+        if layout is None:
+            actor_grads, critic_grads = gradients(obs, params)
+        else:
+            actor_grads, critic_grads = sharding.mean_over_devices(
+                lambda columns, whole, device: gradients(columns, whole), layout, obs, params)
+        step = lambda p, g: p - 1e-9 * g  # noqa: E731  (keeps the parameters moving, as updates do)
+        actor_params, critic_params = params
+        params = (jax.tree.map(step, actor_params, actor_grads), jax.tree.map(step, critic_params, critic_grads))
+        return (params, obs), None
+
+    if layout is not None:
+        obs, params = jax.device_put(obs, layout.stacked), jax.device_put(params, layout.whole)
+    return evaluate, (params, obs)
 
 
 def time_update(n: int, iters: int, obs_dim: int = OBS_DIM, action_dim: int = ACTION_DIM) -> dict:
@@ -168,7 +214,11 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--iters", type=int, default=100)
     parser.add_argument("--rounds", type=int, default=10)
+    parser.add_argument("--host-devices", type=int, default=len(os.sched_getaffinity(0)),
+                        help="CPU devices of this process (default: one per core, as the trainer runs); with 2 or "
+                             "more the update runs data parallel over them, as in training; 1: one device")
     args = parser.parse_args()
+    devices = use_host_devices(args.host_devices)
     matmul, matmul_flops = matmul_timer()
     timers = {"matmul": matmul}
     for n in (4, 8):
@@ -178,7 +228,8 @@ def main():
     rate = matmul_flops / seconds["matmul"].min()
     round_rates = matmul_flops / seconds["matmul"]  # [rounds] the matmul rate of each round
     result = {"benchmark": "update", "batch": BATCH, "obs_dim": OBS_DIM, "action_dim": ACTION_DIM,
-              "hidden": list(HIDDEN), "cpu": cpu_description(), "rounds": args.rounds, "matmul_gflops": rate / 1e9,
+              "hidden": list(HIDDEN), "cpu": cpu_description(), "host_devices": devices,
+              "rounds": args.rounds, "matmul_gflops": rate / 1e9,
               "matmul_gflops_median": float(np.median(round_rates)) / 1e9}
     for n in (4, 8):
         floor_flops = update_floor_flops(n, BATCH)
