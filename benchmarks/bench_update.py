@@ -29,7 +29,6 @@ each, 1 / 2 / 1 / 2 devices: n 4 1.76, 1.76, 1.78, 1.72x the floor (median of ro
 
 import argparse
 import json
-import os
 import types
 
 import jax
@@ -105,7 +104,7 @@ def filled_state(agent, obs_dim: int, action_dim: int, rows: int = 20_000) -> Tr
         critic_params=critic_params,
         actor_opt_state=agent.optimizer.init(actor_params),
         critic_opt_state=agent.optimizer.init(critic_params),
-        replay=whole_on_devices(split_by_env(agent.env, buffer), agent.env.layout, keep=("data",)),
+        replay=buffer,
         env_state=None,
         sustain=init_sustain_state(num_envs, action_dim),
         episode_return=jnp.zeros((num_envs,)),
@@ -115,16 +114,10 @@ def filled_state(agent, obs_dim: int, action_dim: int, rows: int = 20_000) -> Tr
         hyper=make_hyper(e0=2.0, te=3e5, actor_lr=3e-5, critic_lr=1e-4, b=3.0, sigma0=0.4, gamma=0.99,
                          bound_penalty=0.1),
     )
-    return whole_on_devices(state, agent.env.layout, keep=("replay",))
-
-
-def whole_on_devices(tree, layout, keep: tuple[str, ...] = ()):
-    """Every leaf of ``tree`` (a NamedTuple) held whole on each device of ``layout``, but the fields named in
-    ``keep`` (already laid out); unchanged on one device (layout None)."""
-    if layout is None:
-        return tree
-    return tree._replace(**{field: jax.device_put(value, layout.whole) for field, value in tree._asdict().items()
-                            if field not in keep})
+    if agent.env.layout is not None:  # the buffer split by environment, everything else whole on every device
+        state = jax.device_put(state, agent.env.layout.whole)
+        state = state._replace(replay=split_by_env(agent.env, state.replay))
+    return state
 
 
 def update_agent(n: int, action_dim: int):
@@ -214,7 +207,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--iters", type=int, default=100)
     parser.add_argument("--rounds", type=int, default=10)
-    parser.add_argument("--host-devices", type=int, default=len(os.sched_getaffinity(0)),
+    parser.add_argument("--host-devices", type=int, default=sharding.core_count(),
                         help="CPU devices of this process (default: one per core, as the trainer runs); with 2 or "
                              "more the update runs data parallel over them, as in training; 1: one device")
     args = parser.parse_args()

@@ -28,14 +28,14 @@ def main():
     use_host_devices(1)
     import jax
     import jax.numpy as jnp
-    from bench_update import filled_state, networks_scan, scan_timer, update_agent
+    from bench_update import ACTION_DIM, BATCH, OBS_DIM, filled_state, networks_scan, scan_timer, update_agent
     from measure import cpu_description, interleaved_seconds
 
     from susacer_jax import replay
 
-    agent = update_agent(args.n, 8)
-    state = filled_state(agent, 28, 8)
-    fixed_batch = agent.sample_minibatch(state.replay, jax.random.PRNGKey(0), 256)
+    agent = update_agent(args.n, ACTION_DIM)
+    state = filled_state(agent, OBS_DIM, ACTION_DIM)
+    fixed_batch = agent.sample_minibatch(state.replay, jax.random.PRNGKey(0), BATCH)
     nudge = lambda params, grads: jax.tree.map(lambda p, g: p - 1e-9 * g, params, grads)  # noqa: E731
 
     def update(s, _):
@@ -44,13 +44,13 @@ def main():
     def sampling(carry, _):
         s, total = carry
         key, sample_key = jax.random.split(s.key)
-        batch = agent.sample_minibatch(s.replay, sample_key, 256)
+        batch = agent.sample_minibatch(s.replay, sample_key, BATCH)
         return (s._replace(key=key), total + jnp.sum(batch.data.reward) + jnp.sum(batch.data.obs)), None
 
     def starts(carry, _):
         s, total = carry
         key, sample_key = jax.random.split(s.key)
-        row, env = replay.sample_starts(s.replay, sample_key, 256, args.n)
+        row, env = replay.sample_starts(s.replay, sample_key, BATCH, args.n)
         return (s._replace(key=key), total + jnp.sum(row) + jnp.sum(env)), None
 
     def gradients(s, _):
@@ -68,7 +68,7 @@ def main():
                           critic_opt_state=critic_opt), None
 
     def fresh():  # each timer donates its carry (as train.py's chunk does), so each gets its own copy
-        return filled_state(agent, 28, 8)
+        return filled_state(agent, OBS_DIM, ACTION_DIM)
 
     parts = {"update": (update, fresh()), "sampling": (sampling, (fresh(), jnp.float32(0))),
              "starts": (starts, (fresh(), jnp.int32(0))), "gradients": (gradients, fresh()), "adam": (adam, fresh()),

@@ -62,9 +62,14 @@ def use_every_core() -> int:
     for flag in flags.split():
         if flag.startswith(HOST_DEVICE_FLAG + "="):
             return int(flag.split("=", 1)[1])
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    cores = core_count()
     os.environ["XLA_FLAGS"] = f"{flags} {HOST_DEVICE_FLAG}={cores}".strip()
     return cores
+
+
+def core_count() -> int:
+    """The CPU cores this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
 def env_layout(num_envs: int) -> EnvLayout | None:
