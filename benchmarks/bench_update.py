@@ -12,7 +12,15 @@ backward, plain forwards at the other observations; tanh included), with nothing
 Adam. That is what XLA's CPU matmuls and activations need at these shapes, a lower bound on the whole update as
 XLA compiles it; if it is already above 1.5x the floor, no change to the update can meet the target here.
 
-The matmul chain, the updates and the networks alone are timed in alternating rounds (the order rotating), so the
+Beside both, the shape floor: every matmul of the floor (``update_matmul_shapes``) timed alone, in a chain of
+matmuls at its own shape, and the times summed. The floor assumes the rate of large square matmuls for all of them;
+the update's are skinny ([1024, 28] @ [28, 256], [1280, 256] @ [256, 1], the backward at 256 rows), and XLA's CPU
+matmuls run those slower. The shape floor takes the forward pass at all of a network's observations as one matmul
+(the update does two: s_0, then the rest), so it is the lower of the two. It is what the update's matmuls cost on
+this machine before anything else runs; if it is above 1.5x the floor, no program built on these matmuls meets the
+target here.
+
+The matmul chains, the updates and the networks alone are timed in alternating rounds (the order rotating), so the
 floor and the update sample the same stretch of this shared, noisy machine. Reported: best against best
 (``ratio_to_floor``) and the median over rounds of each round's time against that round's floor (``*_median``).
 Prints one JSON line.
@@ -23,6 +31,8 @@ differentiates its share of the minibatch (``off_policy.minibatch_gradients``); 
 same way. ``--host-devices 1`` times the one-device update of sessions 2-11. Session 12, back to back, 4 rounds
 each, 1 / 2 / 1 / 2 devices: n 4 1.76, 1.76, 1.78, 1.72x the floor (median of rounds), n 8 1.72, 1.59, 1.80,
 1.63x; the networks alone 1.41-1.58x. The split neither helps nor hurts the update at these shapes here.
+Session 13, 2 / 1 / 2 devices, 10 rounds each (medians): n 4 1.79, 1.78, 1.77x the floor, shape floor 1.53, 1.56,
+1.67x; n 8 1.69, 1.70, 1.70x, shape floor 1.42, 1.37, 1.45x.
 
     python benchmarks/bench_update.py [--iters 100] [--rounds 10] [--host-devices N]
 """
@@ -47,24 +57,31 @@ OBS_DIM, ACTION_DIM, HIDDEN, BATCH = 28, 8, (256, 256), 256
 NUM_ENVS = 64  # environment columns of the buffer (the trainer's num_envs)
 
 
-def mlp_forward_flops(sizes: list[int]) -> int:
-    """2 * multiply-adds of a dense MLP forward pass for one input (biases and activations not counted)."""
-    return sum(2 * a * b for a, b in zip(sizes[:-1], sizes[1:], strict=True))
+def update_matmul_shapes(n: int, batch: int, obs_dim: int = OBS_DIM, action_dim: int = ACTION_DIM,
+                         hidden: tuple[int, ...] = HIDDEN) -> list[tuple[int, int, int]]:
+    """(rows, contraction, columns) of every dense matmul one update must do, when only s_0 / a_0 carry gradients.
+
+    Per layer (fan_in -> fan_out) of the actor (obs -> hidden -> action_dim) and the critic (obs -> hidden -> 1): the
+    forward pass at every observation the update reads, as one matmul (batch * n rows for the actor, batch * (n + 1)
+    for the critic, the bootstrap observation included); and the backward pass at s_0 alone (batch rows): the weight
+    gradient (fan_in, batch, fan_out), and the input gradient (batch, fan_out, fan_in) for every layer but the first.
+    Biases and activations are not counted.
+    """
+    shapes = []
+    for output, evaluations in ((action_dim, n), (1, n + 1)):
+        sizes = [obs_dim, *hidden, output]
+        for layer, (fan_in, fan_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
+            shapes.append((batch * evaluations, fan_in, fan_out))
+            shapes.append((fan_in, batch, fan_out))
+            if layer > 0:
+                shapes.append((batch, fan_out, fan_in))
+    return shapes
 
 
 def update_floor_flops(n: int, batch: int, obs_dim: int = OBS_DIM, action_dim: int = ACTION_DIM) -> int:
-    """Dense FLOPs of one update: forwards at every observation it needs, backwards at s_0 only.
-
-    A backward pass costs two matmuls per layer (weights and inputs) except the first layer's input gradient.
-    """
-    actor = [obs_dim, *HIDDEN, action_dim]
-    critic = [obs_dim, *HIDDEN, 1]
-    total = 0
-    for sizes, evaluations in ((actor, n), (critic, n + 1)):
-        forward = mlp_forward_flops(sizes)
-        backward = 2 * forward - 2 * sizes[0] * sizes[1]
-        total += batch * (evaluations * forward + backward)
-    return total
+    """Dense FLOPs of one update: 2 * rows * contraction * columns summed over :func:`update_matmul_shapes`."""
+    shapes = update_matmul_shapes(n, batch, obs_dim, action_dim)
+    return sum(2 * rows * inner * columns for rows, inner, columns in shapes)
 
 
 def matmul_timer(size: int = 1024, iters: int = 20):
@@ -74,6 +91,36 @@ def matmul_timer(size: int = 1024, iters: int = 20):
     chain = jax.jit(lambda x: jax.lax.fori_loop(0, iters, lambda _, y: y @ a, x)).lower(a).compile()
     chain(a).block_until_ready()
     return stopwatch(lambda: chain(a).block_until_ready()), 2 * size**3 * iters
+
+
+def shape_timer(rows: int, inner: int, columns: int, flops_per_call: float = 2e8):
+    """A compiled chain of float32 [rows, inner] @ [inner, columns] matmuls at one shape: returns (run, matmuls);
+    ``run()`` times one call (``matmuls`` matmuls) in seconds.
+
+    Each matmul's right operand moves by a tiny multiple of the column maxima of the last product, so that XLA can
+    neither hoist the matmul out of the loop nor skip one; that extra work is O(rows * columns + inner * columns),
+    at most 1 / min(inner, rows) of the matmul's. ``matmuls`` is chosen so that a call does about
+    ``flops_per_call`` FLOPs.
+    """
+    matmuls = max(1, round(flops_per_call / (2 * rows * inner * columns)))
+    left = jax.random.normal(jax.random.PRNGKey(0), (rows, inner))
+    right = jax.random.normal(jax.random.PRNGKey(1), (inner, columns)) / np.sqrt(inner)
+
+    def chain(left, right):
+        return jax.lax.fori_loop(0, matmuls, lambda _, w: w + 1e-9 * jnp.max(left @ w, axis=0), right)
+
+    compiled = jax.jit(chain).lower(left, right).compile()
+    compiled(left, right).block_until_ready()
+    return stopwatch(lambda: compiled(left, right).block_until_ready()), matmuls
+
+
+def shape_name(shape: tuple[int, int, int]) -> str:
+    """"rowsxinnerxcolumns", the key of one matmul shape in the JSON line."""
+    return "x".join(map(str, shape))
+
+
+def shape_dims(name: str) -> tuple[int, ...]:
+    return tuple(int(part) for part in name.split("x"))
 
 
 def filled_state(agent, obs_dim: int, action_dim: int, rows: int = 20_000) -> TrainState:
@@ -214,20 +261,29 @@ def main():
     devices = use_host_devices(args.host_devices)
     matmul, matmul_flops = matmul_timer()
     timers = {"matmul": matmul}
+    matmuls_per_call = {}
     for n in (4, 8):
         timers[f"n{n}_update"] = scan_timer(*update_scan(n), args.iters)
         timers[f"n{n}_networks"] = scan_timer(*networks_scan(n), args.iters)
+        for shape in update_matmul_shapes(n, BATCH):
+            if shape_name(shape) not in timers:
+                timers[shape_name(shape)], matmuls_per_call[shape_name(shape)] = shape_timer(*shape)
     seconds = {name: np.array(s) for name, s in interleaved_seconds(timers, args.rounds).items()}
+    per_matmul = {name: seconds[name] / count for name, count in matmuls_per_call.items()}  # [rounds] s per matmul
     rate = matmul_flops / seconds["matmul"].min()
     round_rates = matmul_flops / seconds["matmul"]  # [rounds] the matmul rate of each round
     result = {"benchmark": "update", "batch": BATCH, "obs_dim": OBS_DIM, "action_dim": ACTION_DIM,
               "hidden": list(HIDDEN), "cpu": cpu_description(), "host_devices": devices,
               "rounds": args.rounds, "matmul_gflops": rate / 1e9,
-              "matmul_gflops_median": float(np.median(round_rates)) / 1e9}
+              "matmul_gflops_median": float(np.median(round_rates)) / 1e9,
+              "matmul_gflops_by_shape": {name: 2 * np.prod(shape_dims(name)) / s.min() / 1e9
+                                         for name, s in per_matmul.items()}}
     for n in (4, 8):
         floor_flops = update_floor_flops(n, BATCH)
         update_s, networks_s = seconds[f"n{n}_update"] / args.iters, seconds[f"n{n}_networks"] / args.iters
         floor_ms = 1e3 * floor_flops / rate
+        # The same matmuls, each timed alone at its own shape: [rounds] seconds, summed per round.
+        shape_floor_s = sum(per_matmul[shape_name(shape)] for shape in update_matmul_shapes(n, BATCH))
         result[f"n{n}"] = {
             "update_ms": 1e3 * update_s.min(),
             "floor_gflop": floor_flops / 1e9,
@@ -238,6 +294,10 @@ def main():
             "networks_only_ms": 1e3 * networks_s.min(),
             "networks_only_ratio_to_floor": 1e3 * networks_s.min() / floor_ms,
             "networks_only_ratio_to_floor_median": float(np.median(networks_s * round_rates / floor_flops)),
+            "shape_floor_ms": 1e3 * float(np.sum([per_matmul[shape_name(shape)].min()
+                                                  for shape in update_matmul_shapes(n, BATCH)])),
+            "shape_floor_ratio_to_floor_median": float(np.median(shape_floor_s * round_rates / floor_flops)),
+            "ratio_to_shape_floor_median": float(np.median(update_s / shape_floor_s)),
         }
     result["target_ratio_to_floor"] = 1.5
     print(json.dumps(result))

@@ -6,7 +6,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
-from bench_update import update_floor_flops  # noqa: E402
+from bench_update import shape_timer, update_floor_flops, update_matmul_shapes  # noqa: E402
 from measure import interleaved_seconds  # noqa: E402
 from train_compare import compare  # noqa: E402
 
@@ -20,6 +20,22 @@ def test_update_floor_flops_by_hand():
     assert update_floor_flops(4, batch=256, obs_dim=28, action_dim=8) == 256 * per_trajectory
     # n = 1: one actor forward, two critic forwards (s_0 and the bootstrap observation).
     assert update_floor_flops(1, batch=3, obs_dim=28, action_dim=8) == 3 * (149504 + 284672 + 2 * 145920 + 277504)
+
+
+def test_update_matmul_shapes_by_hand():
+    # obs 2, hidden (3,), action 1, n 1, batch 5. Actor 2-3-1 at n = 1 observation, critic 2-3-1 at n + 1 = 2.
+    # Per network: forward (rows, 2, 3) and (rows, 3, 1); weight gradients at the batch (2, 5, 3) and (3, 5, 1);
+    # the input gradient of the second layer only (5, 1, 3).
+    shapes = update_matmul_shapes(1, batch=5, obs_dim=2, action_dim=1, hidden=(3,))
+    backward = [(2, 5, 3), (3, 5, 1), (5, 1, 3)]
+    expected = [(5, 2, 3), (5, 3, 1)] + backward + [(10, 2, 3), (10, 3, 1)] + backward
+    assert sorted(shapes) == sorted(expected)
+
+
+def test_shape_timer_runs_about_the_flops_asked_for():
+    run, matmuls = shape_timer(8, 4, 2, flops_per_call=640)  # one matmul: 2 * 8 * 4 * 2 = 128 FLOPs
+    assert matmuls == 5
+    assert run() > 0
 
 
 def test_interleaved_seconds_rotates_the_order_and_keeps_every_round():
