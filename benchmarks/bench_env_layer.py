@@ -1,12 +1,23 @@
 """Our Brax environment layer (envs/brax_env.py, each reset mode) against Brax's own training wrapper, in one run.
 
-Per layer: 64 envs, ``--steps`` vector steps of clipped standard-normal actions as one jitted ``lax.scan``, best of
-4 timed repeats after a warm-up, interleaved so that all layers see the same machine. Layers: ours with reset mode
-``pool`` (the default), ``cond`` and ``where``; ``brax.envs.training.wrap`` (EpisodeWrapper + VmapWrapper +
-AutoResetWrapper, as Brax's PPO/SAC trainers use it); and the bare vmapped Brax step with no episode handling at all
-(a bound, not a usable env). Figures: env steps/s of each, and ours / Brax per reset mode. Prints one JSON line.
+Per layer: 64 envs, ``--steps`` vector steps of clipped standard-normal actions as one jitted ``lax.scan``, timed in
+alternating rounds (the order rotating) after a warm-up, so that all layers see the same stretch of the machine.
+Layers: ours with reset mode ``pool`` (the default), ``cond`` and ``where``; ``brax.envs.training.wrap``
+(EpisodeWrapper + VmapWrapper + AutoResetWrapper, as Brax's PPO/SAC trainers use it); and our bare vmapped Brax step
+with no episode handling at all (a bound, not a usable env). Figures: env steps/s of each (best and median over the
+rounds), and ours / Brax per reset mode (best against best, and the median of each round's ratio). Prints one JSON
+line.
 
-    python benchmarks/bench_env_layer.py [--env hopper] [--backend generalized] [--steps 64]
+With several CPU devices (``--host-devices``, default one per core, as ``train.py`` runs), each layer runs as its
+trainer runs it: ours split over the devices (``spread``: the physics split, what an agent reads gathered whole
+every step), the bare step on the split physics with nothing gathered, and Brax's wrapper under ``jax.pmap`` with
+64 / devices envs per device (as Brax's trainers pmap it; nothing moves between devices until the scan ends).
+
+    PYTHONPATH=. python benchmarks/bench_env_layer.py [--env hopper] [--backend generalized] [--steps 64]
+                                                      [--rounds 8] [--host-devices N]
+
+Session 13, halfcheetah, 2 devices, 16 rounds of 32 steps (a first version of this script): ours (pool) 1426,
+the bare step 1464, Brax pmapped 1473 env steps/s (medians); ours / Brax 0.965 (median of the rounds' ratios).
 """
 
 import argparse
@@ -15,48 +26,56 @@ import time
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+from train_compare import use_host_devices
 
 import envs
-from envs import brax_env
+from envs import brax_env, sharding
 
-NUM_ENVS, REPEATS = 64, 4
+NUM_ENVS = 64
 
 
-def rollout(step, action_size: int, steps: int):
-    """A jitted scan of ``steps`` vector steps of clipped standard-normal actions: (state, key) -> state.
+def rollout(step, num_envs: int, action_size: int, steps: int):
+    """A scan of ``steps`` vector steps of clipped standard-normal actions: (state, key) -> state (not jitted).
 
-    step(state, action [NUM_ENVS, action_size]) -> state, for whichever layer is timed.
+    step(state, action [num_envs, action_size]) -> state, for whichever layer is timed.
     """
 
     def run(state, key):
         def body(carry, _):
             state, key = carry
             key, action_key = jax.random.split(key)
-            action = jnp.clip(jax.random.normal(action_key, (NUM_ENVS, action_size)), -1, 1)
+            action = jnp.clip(jax.random.normal(action_key, (num_envs, action_size)), -1, 1)
             return (step(state, action), key), None
 
         return jax.lax.scan(body, (state, key), None, length=steps)[0][0]
 
-    return jax.jit(run)
+    return run
 
 
 def our_layer(name: str, backend: str, mode: str, steps: int):
-    env = brax_env.make_vec_env(name, backend, NUM_ENVS, 1000, reset_mode=mode)
-    step = lambda state, action: env.step(state, action)[0]
-    return rollout(step, env.action_size, steps), jax.jit(env.reset)(jax.random.PRNGKey(1))
+    """(run(state, round) -> state, initial state) of our env with reset ``mode``, split over the devices."""
+    env = brax_env.make_vec_env(name, backend, NUM_ENVS, 1000, reset_mode=mode, spread=True)
+    run = jax.jit(rollout(lambda state, action: env.step(state, action)[0], NUM_ENVS, env.action_size, steps),
+                  donate_argnums=0)
+    return (lambda state, r: run(state, jax.random.PRNGKey(r))), jax.jit(env.reset)(jax.random.PRNGKey(1))
 
 
 def bare_step(name: str, backend: str, steps: int):
-    env = brax_env.make_vec_env(name, backend, NUM_ENVS, 1000)
-    return rollout(env.raw_step, env.action_size, steps), jax.jit(env.reset)(jax.random.PRNGKey(1)).physics
+    env = brax_env.make_vec_env(name, backend, NUM_ENVS, 1000, spread=True)
+    run = jax.jit(rollout(env.raw_step, NUM_ENVS, env.action_size, steps), donate_argnums=0)
+    return (lambda state, r: run(state, jax.random.PRNGKey(r))), jax.jit(env.reset)(jax.random.PRNGKey(1)).physics
 
 
 def brax_layer(name: str, backend: str, steps: int):
+    """Brax's training wrapper, pmapped over the devices with NUM_ENVS / devices envs each (vmapped on one)."""
     from brax import envs as brax_envs
 
     env = brax_envs.training.wrap(brax_envs.get_environment(name, backend=backend), episode_length=1000)
-    keys = jax.random.split(jax.random.PRNGKey(0), NUM_ENVS)
-    return rollout(env.step, env.action_size, steps), jax.jit(env.reset)(keys)
+    devices = jax.device_count()
+    keys = jax.random.split(jax.random.PRNGKey(0), NUM_ENVS).reshape(devices, NUM_ENVS // devices, -1)
+    run = jax.pmap(rollout(env.step, NUM_ENVS // devices, env.action_size, steps), donate_argnums=0)
+    return (lambda state, r: run(state, jax.random.split(jax.random.PRNGKey(r), devices))), jax.pmap(env.reset)(keys)
 
 
 def main():
@@ -64,23 +83,37 @@ def main():
     parser.add_argument("--env", default="hopper")
     parser.add_argument("--backend", default="generalized")
     parser.add_argument("--steps", type=int, default=64)
+    parser.add_argument("--rounds", type=int, default=8)
+    parser.add_argument("--host-devices", type=int, default=sharding.core_count(),
+                        help="CPU devices of this process (default: one per core, as the trainer runs)")
     args = parser.parse_args()
+    devices = use_host_devices(args.host_devices)
+    if NUM_ENVS % devices:
+        raise SystemExit(f"error: --host-devices={devices} must divide the {NUM_ENVS} environments")
     envs.enable_compilation_cache()
     layers = {f"ours_{mode}": our_layer(args.env, args.backend, mode, args.steps) for mode in brax_env.RESET_MODES}
     layers["brax_training_wrap"] = brax_layer(args.env, args.backend, args.steps)
     layers["bare_step_no_reset"] = bare_step(args.env, args.backend, args.steps)
-    states = {k: jax.block_until_ready(run(state, jax.random.PRNGKey(2))) for k, (run, state) in layers.items()}
-    best = dict.fromkeys(layers, float("inf"))
-    for repeat in range(REPEATS):
-        for k, (run, _) in layers.items():
+    # Two warm-up calls: the first compiles for the initial state's layout, the second for the layout the scan
+    # returns (they can differ on several devices), which every timed call then reuses.
+    states = {k: jax.block_until_ready(run(run(state, 1), 2)) for k, (run, state) in layers.items()}
+    seconds = {k: [] for k in layers}
+    names = list(layers)
+    for r in range(args.rounds):
+        for k in names[r % len(names):] + names[: r % len(names)]:
             start = time.perf_counter()
-            states[k] = jax.block_until_ready(run(states[k], jax.random.PRNGKey(3 + repeat)))
-            best[k] = min(best[k], time.perf_counter() - start)
-    rates = {k: NUM_ENVS * args.steps / seconds for k, seconds in best.items()}
-    brax_rate = rates["brax_training_wrap"]
+            states[k] = jax.block_until_ready(layers[k][0](states[k], 3 + r))
+            seconds[k].append(time.perf_counter() - start)
+    seconds = {k: np.array(v) for k, v in seconds.items()}
+    steps = NUM_ENVS * args.steps
+    brax = seconds["brax_training_wrap"]
     result = {"benchmark": "env_layer", "env": args.env, "backend": args.backend, "num_envs": NUM_ENVS,
-              "steps": args.steps, "env_steps_per_s": rates,
-              **{f"{mode}_vs_brax": rates[f"ours_{mode}"] / brax_rate for mode in brax_env.RESET_MODES}}
+              "steps": args.steps, "rounds": args.rounds, "host_devices": devices,
+              "env_steps_per_s": {k: steps / v.min() for k, v in seconds.items()},
+              "env_steps_per_s_median": {k: steps / float(np.median(v)) for k, v in seconds.items()},
+              **{f"{mode}_vs_brax": brax.min() / seconds[f"ours_{mode}"].min() for mode in brax_env.RESET_MODES},
+              **{f"{mode}_vs_brax_median": float(np.median(brax / seconds[f"ours_{mode}"]))
+                 for mode in brax_env.RESET_MODES}}
     print(json.dumps(result))
 
 
