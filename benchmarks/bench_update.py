@@ -17,8 +17,8 @@ matmuls at its own shape, and the times summed. The floor assumes the rate of la
 the update's are skinny ([1024, 28] @ [28, 256], [1280, 256] @ [256, 1], the backward at 256 rows), and XLA's CPU
 matmuls run those slower. The shape floor takes the forward pass at all of a network's observations as one matmul
 (the update does two: s_0, then the rest), so it is the lower of the two. It is what the update's matmuls cost on
-this machine before anything else runs; if it is above 1.5x the floor, no program built on these matmuls meets the
-target here.
+this machine one after another; XLA may run independent ones side by side (the actor's and the critic's), which
+the networks-alone program does, so that program can come in below the shape floor.
 
 The matmul chains, the updates and the networks alone are timed in alternating rounds (the order rotating), so the
 floor and the update sample the same stretch of this shared, noisy machine. Reported: best against best
@@ -98,9 +98,10 @@ def shape_timer(rows: int, inner: int, columns: int, flops_per_call: float = 2e8
     ``run()`` times one call (``matmuls`` matmuls) in seconds.
 
     Each matmul's right operand moves by a tiny multiple of the column maxima of the last product, so that XLA can
-    neither hoist the matmul out of the loop nor skip one; that extra work is O(rows * columns + inner * columns),
-    at most 1 / min(inner, rows) of the matmul's. ``matmuls`` is chosen so that a call does about
-    ``flops_per_call`` FLOPs.
+    neither hoist the matmul out of the loop nor skip one. That extra work is rows * columns + inner * columns
+    operations against the matmul's rows * inner * columns multiply-adds, a share of 1 / inner + 1 / rows: under 5%
+    for every shape of the update except [256, 1] @ [1, 256] (the critic's last input gradient), where it doubles
+    a matmul of 0.02 ms. ``matmuls`` is chosen so that a call does about ``flops_per_call`` FLOPs.
     """
     matmuls = max(1, round(flops_per_call / (2 * rows * inner * columns)))
     left = jax.random.normal(jax.random.PRNGKey(0), (rows, inner))
