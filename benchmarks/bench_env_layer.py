@@ -22,11 +22,11 @@ the bare step 1464, Brax pmapped 1473 env steps/s (medians); ours / Brax 0.965 (
 
 import argparse
 import json
-import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from measure import interleaved_seconds, stopwatch
 from train_compare import use_host_devices
 
 import envs
@@ -53,18 +53,14 @@ def rollout(step, num_envs: int, action_size: int, steps: int):
     return run
 
 
-def our_layer(name: str, backend: str, mode: str, steps: int):
-    """(run(state, round) -> state, initial state) of our env with reset ``mode``, split over the devices."""
+def our_layer(name: str, backend: str, mode: str, steps: int, bare: bool = False):
+    """(run(state, round) -> state, initial state) of our env with reset ``mode``, split over the devices; with
+    ``bare``, its raw vmapped physics step instead (no episode handling, nothing gathered)."""
     env = brax_env.make_vec_env(name, backend, NUM_ENVS, 1000, reset_mode=mode, spread=True)
-    run = jax.jit(rollout(lambda state, action: env.step(state, action)[0], NUM_ENVS, env.action_size, steps),
-                  donate_argnums=0)
-    return (lambda state, r: run(state, jax.random.PRNGKey(r))), jax.jit(env.reset)(jax.random.PRNGKey(1))
-
-
-def bare_step(name: str, backend: str, steps: int):
-    env = brax_env.make_vec_env(name, backend, NUM_ENVS, 1000, spread=True)
-    run = jax.jit(rollout(env.raw_step, NUM_ENVS, env.action_size, steps), donate_argnums=0)
-    return (lambda state, r: run(state, jax.random.PRNGKey(r))), jax.jit(env.reset)(jax.random.PRNGKey(1)).physics
+    step = env.raw_step if bare else (lambda state, action: env.step(state, action)[0])
+    run = jax.jit(rollout(step, NUM_ENVS, env.action_size, steps), donate_argnums=0)
+    state = jax.jit(env.reset)(jax.random.PRNGKey(1))
+    return (lambda state, r: run(state, jax.random.PRNGKey(r))), state.physics if bare else state
 
 
 def brax_layer(name: str, backend: str, steps: int):
@@ -93,18 +89,20 @@ def main():
     envs.enable_compilation_cache()
     layers = {f"ours_{mode}": our_layer(args.env, args.backend, mode, args.steps) for mode in brax_env.RESET_MODES}
     layers["brax_training_wrap"] = brax_layer(args.env, args.backend, args.steps)
-    layers["bare_step_no_reset"] = bare_step(args.env, args.backend, args.steps)
+    layers["bare_step_no_reset"] = our_layer(args.env, args.backend, "pool", args.steps, bare=True)
     # Two warm-up calls: the first compiles for the initial state's layout, the second for the layout the scan
     # returns (they can differ on several devices), which every timed call then reuses.
     states = {k: jax.block_until_ready(run(run(state, 1), 2)) for k, (run, state) in layers.items()}
-    seconds = {k: [] for k in layers}
-    names = list(layers)
-    for r in range(args.rounds):
-        for k in names[r % len(names):] + names[: r % len(names)]:
-            start = time.perf_counter()
-            states[k] = jax.block_until_ready(layers[k][0](states[k], 3 + r))
-            seconds[k].append(time.perf_counter() - start)
-    seconds = {k: np.array(v) for k, v in seconds.items()}
+    calls = dict.fromkeys(layers, 3)  # each call's key, so that no two calls of a layer step the same actions
+
+    def timer(name):
+        def advance():
+            states[name] = jax.block_until_ready(layers[name][0](states[name], calls[name]))
+            calls[name] += 1
+
+        return stopwatch(advance)
+
+    seconds = {k: np.array(v) for k, v in interleaved_seconds({k: timer(k) for k in layers}, args.rounds).items()}
     steps = NUM_ENVS * args.steps
     brax = seconds["brax_training_wrap"]
     result = {"benchmark": "env_layer", "env": args.env, "backend": args.backend, "num_envs": NUM_ENVS,

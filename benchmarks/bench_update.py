@@ -120,10 +120,6 @@ def shape_name(shape: tuple[int, int, int]) -> str:
     return "x".join(map(str, shape))
 
 
-def shape_dims(name: str) -> tuple[int, ...]:
-    return tuple(int(part) for part in name.split("x"))
-
-
 def filled_state(agent, obs_dim: int, action_dim: int, rows: int = 20_000) -> TrainState:
     """A train state whose buffer holds ``rows`` random steps (a quarter of them agent steps), as after warm-up,
     spread over ``agent.env.num_envs`` environment columns and laid out as the trainer lays it out (split by
@@ -262,29 +258,30 @@ def main():
     devices = use_host_devices(args.host_devices)
     matmul, matmul_flops = matmul_timer()
     timers = {"matmul": matmul}
+    shapes = {n: update_matmul_shapes(n, BATCH) for n in (4, 8)}
     matmuls_per_call = {}
     for n in (4, 8):
         timers[f"n{n}_update"] = scan_timer(*update_scan(n), args.iters)
         timers[f"n{n}_networks"] = scan_timer(*networks_scan(n), args.iters)
-        for shape in update_matmul_shapes(n, BATCH):
-            if shape_name(shape) not in timers:
-                timers[shape_name(shape)], matmuls_per_call[shape_name(shape)] = shape_timer(*shape)
+    for shape in set(shapes[4] + shapes[8]):
+        timers[shape_name(shape)], matmuls_per_call[shape] = shape_timer(*shape)
     seconds = {name: np.array(s) for name, s in interleaved_seconds(timers, args.rounds).items()}
-    per_matmul = {name: seconds[name] / count for name, count in matmuls_per_call.items()}  # [rounds] s per matmul
+    # [rounds] seconds per matmul of each shape
+    per_matmul = {shape: seconds[shape_name(shape)] / count for shape, count in matmuls_per_call.items()}
     rate = matmul_flops / seconds["matmul"].min()
     round_rates = matmul_flops / seconds["matmul"]  # [rounds] the matmul rate of each round
     result = {"benchmark": "update", "batch": BATCH, "obs_dim": OBS_DIM, "action_dim": ACTION_DIM,
               "hidden": list(HIDDEN), "cpu": cpu_description(), "host_devices": devices,
               "rounds": args.rounds, "matmul_gflops": rate / 1e9,
               "matmul_gflops_median": float(np.median(round_rates)) / 1e9,
-              "matmul_gflops_by_shape": {name: 2 * np.prod(shape_dims(name)) / s.min() / 1e9
-                                         for name, s in per_matmul.items()}}
+              "matmul_gflops_by_shape": {shape_name(shape): 2 * np.prod(shape) / s.min() / 1e9
+                                         for shape, s in per_matmul.items()}}
     for n in (4, 8):
         floor_flops = update_floor_flops(n, BATCH)
         update_s, networks_s = seconds[f"n{n}_update"] / args.iters, seconds[f"n{n}_networks"] / args.iters
         floor_ms = 1e3 * floor_flops / rate
         # The same matmuls, each timed alone at its own shape: [rounds] seconds, summed per round.
-        shape_floor_s = sum(per_matmul[shape_name(shape)] for shape in update_matmul_shapes(n, BATCH))
+        shape_floor_s = sum(per_matmul[shape] for shape in shapes[n])
         result[f"n{n}"] = {
             "update_ms": 1e3 * update_s.min(),
             "floor_gflop": floor_flops / 1e9,
@@ -295,8 +292,7 @@ def main():
             "networks_only_ms": 1e3 * networks_s.min(),
             "networks_only_ratio_to_floor": 1e3 * networks_s.min() / floor_ms,
             "networks_only_ratio_to_floor_median": float(np.median(networks_s * round_rates / floor_flops)),
-            "shape_floor_ms": 1e3 * float(np.sum([per_matmul[shape_name(shape)].min()
-                                                  for shape in update_matmul_shapes(n, BATCH)])),
+            "shape_floor_ms": 1e3 * sum(float(per_matmul[shape].min()) for shape in shapes[n]),
             "shape_floor_ratio_to_floor_median": float(np.median(shape_floor_s * round_rates / floor_flops)),
             "ratio_to_shape_floor_median": float(np.median(update_s / shape_floor_s)),
         }
