@@ -21,6 +21,7 @@ from pathlib import Path
 import envs
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from measure import cpu_description  # noqa: E402
 from train_compare import brax_sac, compare, comparison_parser, ours, use_host_devices  # noqa: E402
 
 NUM_ENVS, BATCH, LEARNING_STARTS, LR, GAMMA, TAU, EVALS = 64, 256, 10_240, 3e-4, 0.99, 0.005, 5
@@ -51,7 +52,7 @@ def main():
     args = parser.parse_args()
     devices = use_host_devices(args.host_devices)
     envs.enable_compilation_cache()
-    result = {"benchmark": "sac", "backend": args.backend, "num_envs": NUM_ENVS,
+    result = {"benchmark": "sac", "cpu": cpu_description(), "backend": args.backend, "num_envs": NUM_ENVS,
               "host_devices": devices, "batch": BATCH,
               "updates_per_vector_step": 1, "steps": args.steps, "seeds": args.seeds, "algo": args.algo,
               "target_ratio": 1.0}
