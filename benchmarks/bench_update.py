@@ -263,7 +263,7 @@ def main():
     for n in (4, 8):
         timers[f"n{n}_update"] = scan_timer(*update_scan(n), args.iters)
         timers[f"n{n}_networks"] = scan_timer(*networks_scan(n), args.iters)
-    for shape in set(shapes[4] + shapes[8]):
+    for shape in dict.fromkeys(shapes[4] + shapes[8]):  # each shape once, in the order the update meets it
         timers[shape_name(shape)], matmuls_per_call[shape] = shape_timer(*shape)
     seconds = {name: np.array(s) for name, s in interleaved_seconds(timers, args.rounds).items()}
     # [rounds] seconds per matmul of each shape
