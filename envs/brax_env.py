@@ -75,18 +75,25 @@ def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, re
     """Batched Brax env. Inputs are assumed validated by `envs.make`.
 
     spread: split the physics state over this process's CPU devices when there are several and they divide
-    num_envs (`envs/sharding.py`); observations, rewards and flags come back whole on every device.
+    num_envs (`envs/sharding.py`); observations, rewards and flags come back whole on every device. A split env's
+    `share` is the same env for one device's num_envs / devices environments, for code that steps each device's
+    environments on that device alone (`sharding.per_device`).
 
     reset_mode: how ended episodes are reset inside `step`.
       "pool":  (default) an ended env takes its slot's precomputed fresh start from `EnvState.reset_pool`, a
                select; the whole pool is redrawn (one batched reset, under a batch-level `lax.cond`) only
                when a slot ends whose start was already taken. Every episode still starts from its own fresh
                random draw, but the reset runs about once per episode length instead of at every step where
-               some env ended. Hopper, spring, 64 envs, policy actions (bench_rollout.py): collect/raw
-               0.59 with "cond", see the README for "pool".
+               some env ended (PPO hopper, 64 envs, 3e5 steps of training: 51 redraws in 9472 vector steps,
+               each about 6% of one step's cost). Hopper, spring, 64 envs, policy actions (bench_rollout.py):
+               collect/raw 0.59 with "cond", see the README for "pool".
       "cond":  compute the batched reset only on steps where some env ended (a real `lax.cond` at the
                batch level; inside a vmap it would turn into a select and always run).
       "where": always compute the reset and select it per env.
+    All three modes give the same numbers: the j-th episode of slot i starts from `reset` of the j-th key of that
+    slot's own chain (`EnvState.key`, advanced only when the slot's episode ends). A start does not depend on
+    when the pool was redrawn, so a split env whose devices redraw their own shares of the pool apart
+    (`share`, stepped by `sharding.per_device`) steps every env as one whole env does.
     "cond" was never slower than "where" here (2 CPU cores, num_envs=64, spring backend,
     env steps/s): hopper 61.8k vs 27.7k when few envs end per step and 41.4k vs 40.7k when every env
     ends every step (episode_length=1); ant 9.1k vs 6.9k and 12.4k vs 11.4k. On a GPU, XLA may read the
@@ -129,27 +136,25 @@ def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, re
         # `cond` branches the same type.
         return jax.tree.map(lambda x, spec: x.astype(spec.dtype), physics, physics_spec)
 
+    def next_starts(keys: jax.Array) -> Any:
+        """[n] slot keys (`EnvState.key`) -> each slot's next fresh start, physics [n, ...]."""
+        return pin_dtypes(batched_reset(_split_per_env(keys)[1]))
+
     def fresh_pool(keys: jax.Array) -> ResetPool:
-        return ResetPool(physics=pin_dtypes(batched_reset(keys)), used=jnp.zeros(num_envs, bool))
+        return ResetPool(physics=next_starts(keys), used=jnp.zeros(keys.shape[0], bool))
 
     def reset(key: jax.Array) -> EnvState:
         """key: one PRNG key -> EnvState with num_envs independently randomised episodes."""
-        env_keys, reset_keys = _split_per_env(jax.random.split(key, num_envs))
-        physics = pin_dtypes(batched_reset(reset_keys))
-        pool = None
-        if reset_mode == "pool":
-            env_keys, pool_keys = _split_per_env(env_keys)
-            pool = fresh_pool(pool_keys)
+        first_keys = jax.random.split(key, num_envs)
+        physics = next_starts(first_keys)
+        slot_keys = _split_per_env(first_keys)[0]  # each slot's chain, for its later episodes
         return laid_out(EnvState(
             physics=physics,
             obs=physics.obs.astype(jnp.float32),
             episode_step=jnp.zeros(num_envs, jnp.int32),
-            key=env_keys,
-            reset_pool=pool,
+            key=slot_keys,
+            reset_pool=fresh_pool(slot_keys) if reset_mode == "pool" else None,
         ))
-
-    def reset_where_ended(ended: jax.Array, physics: Any, reset_keys: jax.Array) -> Any:
-        return _select_envs(ended, pin_dtypes(batched_reset(reset_keys)), physics)
 
     def step(state: EnvState, action: jax.Array) -> tuple[EnvState, StepResult]:
         """action: [num_envs, action_size], any real values (clipped here, as PyBullet does)."""
@@ -163,24 +168,25 @@ def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, re
         truncated = (episode_step >= episode_length) & ~terminated
         ended = terminated | truncated
 
-        # Keys advance every step (a few threefry calls, negligible next to the physics), so a reset
-        # never reuses a key, and both reset modes draw the same episodes.
-        keys, reset_keys = _split_per_env(state.key)
+        # An ended slot starts from its chain's next start and then advances its chain, in every reset mode.
         pool = state.reset_pool
         if reset_mode == "pool":
-            # Redraw the pool before an ended env would take a start that another episode already used.
-            pool = jax.lax.cond(jnp.any(ended & pool.used), lambda p: fresh_pool(reset_keys), lambda p: p, pool)
+            # Redraw before an ended env would take a start that another episode already used. Slots whose start
+            # is unused draw it again from the same key: the redraw changes no start, it only makes new ones.
+            pool = jax.lax.cond(jnp.any(ended & pool.used), lambda p: fresh_pool(state.key), lambda p: p, pool)
             physics = _select_envs(ended, pool.physics, stepped)
             pool = pool._replace(used=pool.used | ended)
         elif reset_mode == "cond":
             physics = jax.lax.cond(
                 jnp.any(ended),
-                lambda p: reset_where_ended(ended, p, reset_keys),
+                lambda p: _select_envs(ended, next_starts(state.key), p),
                 lambda p: p,
                 stepped,
             )
         else:
-            physics = reset_where_ended(ended, stepped, reset_keys)
+            physics = _select_envs(ended, next_starts(state.key), stepped)
+        keys = jnp.where(ended.reshape(ended.shape + (1,) * (state.key.ndim - 1)), _split_per_env(state.key)[0],
+                         state.key)
 
         next_obs = physics.obs.astype(jnp.float32)
         next_state = laid_out(EnvState(
@@ -213,4 +219,6 @@ def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, re
         action_low=action_low,
         action_high=action_high,
         layout=layout,
+        # One device's environments, stepped inside sharding.per_device: the same env, not split.
+        share=make_vec_env(name, backend, num_envs // layout.devices, episode_length, reset_mode) if layout else None,
     )

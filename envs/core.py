@@ -30,7 +30,7 @@ class EnvState(NamedTuple):
     physics: Any  # the backend's own state pytree (for Brax: brax.envs.State), leaves [num_envs, ...]
     obs: jax.Array  # [num_envs, obs_dim] float32, the observation to act on now
     episode_step: jax.Array  # [num_envs] int32, steps taken in the current episode
-    key: jax.Array  # [num_envs] PRNG keys (raw uint32 keys are [num_envs, 2]), consumed by auto-resets
+    key: jax.Array  # [num_envs] PRNG keys (raw uint32 keys are [num_envs, 2]): each slot's chain of episode starts
     reset_pool: Any = None  # backend-specific precomputed fresh episode starts (Brax "pool" resets), or None
 
 
@@ -69,6 +69,9 @@ class VecEnv:
     action_low: float = -1.0
     action_high: float = 1.0
     layout: Any = None  # envs.sharding.EnvLayout the physics state is split by, or None (not split)
+    # A split env's per-device share: the same env for num_envs / devices environments, not split; stepped by code
+    # that runs on each device alone (envs.sharding.per_device). None when the env is not split.
+    share: VecEnv | None = None
 
     @property
     def devices(self) -> int:

@@ -110,6 +110,40 @@ def mean_over_devices(fn: Any, layout: EnvLayout, columns: Any, whole: Any) -> A
                          check_vma=False)(columns, whole)
 
 
+def per_device(fn: Any, env: Any, per_env: Any, whole: Any) -> tuple[Any, Any, Any]:
+    """``fn(env_share, per_env_share, whole, device)`` on every device of a split env, each on its own
+    environments alone; on an env that is not split, ``fn(env, per_env, whole, 0)``.
+
+    env: a VecEnv; where it is split (``env.layout``), each device runs ``fn`` with ``env.share`` (the same env for
+    its num_envs / devices environments) and nothing moves between the devices until ``fn`` returns.
+    per_env: a pytree of [num_envs, ...] leaves (an EnvState, per-env returns); device d's call sees rows
+    [d * n, (d + 1) * n), n = num_envs / devices. whole: a pytree every device holds whole (parameters, keys).
+    fn returns (per_env [n, ...] leaves, per_step [T, n, ...] leaves, totals: scalars to sum over the devices); the
+    result puts the devices' shares back together: ([num_envs, ...], [T, num_envs, ...], totals summed).
+
+    Why: stepping a split env through ``env.step`` gathers what an agent reads whole onto every device at every
+    step, and decides the pool redraw across devices, so every step waits for the slower device. A rollout per
+    device waits once. Hopper generalized, 64 envs, 2 devices, 32 steps of a trained PPO policy, median of 30
+    rounds (session 15): the bare physics 277.9 ms, ``env.step`` 295.0 (1.051x), per device 279.9 (0.988x).
+    """
+    import jax
+    from jax.sharding import PartitionSpec
+
+    if env.layout is None:
+        return fn(env, per_env, whole, 0)
+
+    def on_device(per_env, whole):
+        carry, steps, totals = fn(env.share, per_env, whole, jax.lax.axis_index(ENV_AXIS))
+        return carry, steps, jax.lax.psum(totals, ENV_AXIS)
+
+    split = jax.tree.map(lambda _: PartitionSpec(ENV_AXIS), per_env)
+    out_specs = (PartitionSpec(ENV_AXIS), PartitionSpec(None, ENV_AXIS), PartitionSpec())
+    # check_vma=False: JAX's replication checks reject Brax's physics inside shard_map (a jaxopt loop's `cond` whose
+    # branches differ in what varies across devices).
+    return jax.shard_map(on_device, mesh=env.layout.split.mesh, in_specs=(split, PartitionSpec()),
+                         out_specs=out_specs, check_vma=False)(per_env, whole)
+
+
 def constrain(tree: Any, sharding: Any) -> Any:
     """``tree`` with every leaf laid out as ``sharding`` (inside jit); unchanged when ``sharding`` is None."""
     import jax

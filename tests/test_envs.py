@@ -169,21 +169,25 @@ def test_actions_are_clipped(pendulum):
     assert not np.allclose(moved.obs, clipped.obs)  # the action does reach the physics
 
 
-def test_cond_and_where_resets_agree(pendulum):
-    """The two auto-reset strategies of brax_env give identical trajectories, resets included."""
-    venv, reset, _ = pendulum
-    by_cond = brax_env.make_vec_env(venv.name, venv.backend, venv.num_envs, venv.episode_length, "cond")
-    by_where = brax_env.make_vec_env(venv.name, venv.backend, venv.num_envs, venv.episode_length, "where")
-    reset, step_by_cond, step_by_where = jax.jit(by_cond.reset), jax.jit(by_cond.step), jax.jit(by_where.step)
+def test_all_reset_modes_agree(pendulum):
+    """The three auto-reset strategies of brax_env give identical trajectories, resets included: the pool's redraws
+    (here every slot's second and third fall redraws it) change no episode's start."""
+    venv, _, _ = pendulum
+    by_mode = {mode: brax_env.make_vec_env(venv.name, venv.backend, venv.num_envs, venv.episode_length, mode)
+               for mode in brax_env.RESET_MODES}
+    steps = {mode: jax.jit(env.step) for mode, env in by_mode.items()}
+    states = {mode: jax.jit(env.reset)(jax.random.PRNGKey(5)) for mode, env in by_mode.items()}
     action = jnp.full((venv.num_envs, venv.action_size), 0.8, jnp.float32)
-    state_c = state_w = reset(jax.random.PRNGKey(5))
     terminations = 0
-    for _ in range(40):  # two falls of the pole under this push
-        state_c, result_c = step_by_cond(state_c, action)
-        state_w, result_w = step_by_where(state_w, action)
-        jax.tree.map(np.testing.assert_array_equal, (state_c, result_c), (state_w, result_w))
-        terminations += int(result_c.terminated.sum())
-    assert terminations >= 2 * venv.num_envs
+    for _ in range(60):  # three falls of the pole under this push
+        results = {}
+        for mode in brax_env.RESET_MODES:
+            states[mode], results[mode] = steps[mode](states[mode], action)
+        for mode in ("pool", "where"):
+            jax.tree.map(np.testing.assert_array_equal, (states[mode]._replace(reset_pool=None), results[mode]),
+                         (states["cond"], results["cond"]))
+        terminations += int(results["cond"].terminated.sum())
+    assert terminations >= 3 * venv.num_envs
 
 
 def test_pool_resets_take_fresh_never_used_starts(pendulum):

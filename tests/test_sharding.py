@@ -169,3 +169,54 @@ def test_split_update_samples_each_devices_environments_and_averages_their_gradi
     assert figures["param_moved"] >= 1e-5, figures  # the update did change the parameters
     # the replay buffer is split by environment, as the physics is
     assert out["buffer_spec"] in ("P(None, 'envs')", "PartitionSpec(None, 'envs')"), out
+
+
+PPO_ROLLOUT_SCRIPT = textwrap.dedent("""
+    import json
+    import jax, numpy as np
+    import envs
+    from susacer_jax.algos import ppo
+
+    assert len(jax.devices()) == 2
+    config = ppo.PpoConfig(num_envs=4, horizon=30, minibatch_size=40, epochs=1, hidden_sizes=(16,))
+    hyper = ppo.make_hyper(lr=3e-4, clip=0.2, gae_lambda=0.95, gamma=0.99, target_kl=float("inf"),
+                           value_clip=float("inf"), entropy_coef=0.0)
+    out, results = {}, {}
+    for spread in (True, False):
+        env = envs.make("hopper", "generalized", num_envs=4, episode_length=7, spread=spread)
+        agent = ppo.make_ppo(env, config)
+        state = jax.jit(agent.init)(jax.random.PRNGKey(0), hyper)
+        new_state, rollout, info = jax.jit(agent.rollout)(state)
+        results[spread] = (rollout, info, new_state.env_state.obs, new_state.episode_return)
+        out[f"devices_{spread}"] = env.devices
+    split, whole = results[True], results[False]
+    out["rollout_spec"] = str(split[0].obs.sharding.spec)
+    ends = np.asarray(whole[0].terminated | whole[0].truncated)  # [30, 4]
+    out["ends_per_env"] = ends.sum(axis=0).tolist()
+    # per leaf, the largest difference relative to max(1, |value|)
+    out["max_relative_difference"] = max(
+        float(np.max(np.abs(np.asarray(a, np.float64) - np.asarray(b, np.float64)) / np.maximum(1.0, np.abs(b))))
+        for a, b in zip(jax.tree.leaves(split), jax.tree.leaves(whole)))
+    print(json.dumps(out))
+""")
+
+
+def test_ppo_rollout_per_device_equals_the_one_device_rollout():
+    """Two forced CPU devices, hopper, 4 envs, a PPO rollout of 30 steps with episodes of at most 7 steps: each
+    device steps its own two environments for the whole rollout (``sharding.per_device``), the rollout comes back
+    split by environment, and it equals the rollout of one device: the same actions (each device takes its rows of
+    the noise drawn for all four), the same episode starts although each device redraws its own share of the reset
+    pool at its own steps, and the same summed episode counts.
+
+    Tolerance: the physics of 2 envs per program rounds differently from that of 4 (up to 2e-5 of the values
+    measured); 1e-4 relative leaves room, while a wrong row of noise moves actions by O(1) and a wrong start moves
+    the observations by the reset noise, 5e-3."""
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    done = subprocess.run([sys.executable, "-c", PPO_ROLLOUT_SCRIPT], cwd=REPO, env=env, capture_output=True,
+                          text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    assert out["devices_True"] == 2 and out["devices_False"] == 1
+    assert out["rollout_spec"] in ("P(None, 'envs')", "PartitionSpec(None, 'envs')"), out
+    assert min(out["ends_per_env"]) >= 4, out  # every slot took at least 4 fresh starts: the pool was redrawn
+    assert out["max_relative_difference"] <= 1e-4, out

@@ -41,7 +41,7 @@ import jax.numpy as jnp
 import optax
 from flax.linen.initializers import orthogonal
 
-from envs import EnvState, VecEnv
+from envs import EnvState, VecEnv, sharding
 from susacer_jax import losses, normalization
 from susacer_jax.algos.common import adam_step, all_finite, swept_arrays, track_episodes
 from susacer_jax.config import ConfigError, number, plan_networks, value_at
@@ -191,16 +191,21 @@ class Ppo:
             hyper=hyper,
         )
 
-    def collect_step(self, state: TrainState) -> tuple[TrainState, tuple[Rollout, dict]]:
-        """One vector step with the Gaussian policy; returns the step's rollout entry [N, ...]."""
-        key, noise_key = jax.random.split(state.key)
-        obs = state.env_state.obs
-        mean = self.mean_action(state.actor_params, obs)
-        std = jnp.exp(state.actor_params.log_std)
-        action = mean + std * jax.random.normal(noise_key, mean.shape)
-        env_state, result = self.env.step(state.env_state, action)
+    def collect_step(self, env: VecEnv, actor_params: ActorParams, carry: tuple[EnvState, jax.Array],
+                     noise: jax.Array) -> tuple[tuple[EnvState, jax.Array], tuple[Rollout, dict]]:
+        """One vector step of ``env`` (this agent's env, or one device's share of it) with the Gaussian policy.
+
+        carry: (env_state, episode_return [n]); noise: [n, action_dim] standard normal. Returns the new carry and the
+        step's rollout entry [n, ...] with its finished-episode counts.
+        """
+        env_state, episode_return = carry
+        obs = env_state.obs
+        mean = self.mean_action(actor_params, obs)
+        std = jnp.exp(actor_params.log_std)
+        action = mean + std * noise
+        env_state, result = env.step(env_state, action)
         ended = result.terminated | result.truncated
-        episode_return, finished_sum, finished = track_episodes(state.episode_return, result.reward, ended)
+        episode_return, finished_sum, finished = track_episodes(episode_return, result.reward, ended)
         entry = Rollout(
             obs=obs,
             action=action,
@@ -210,17 +215,47 @@ class Ppo:
             truncated=result.truncated,
             final_obs=result.final_obs,
         )
+        info = {"finished_return_sum": finished_sum, "finished_episodes": finished}
+        return (env_state, episode_return), (entry, info)
+
+    def rollout(self, state: TrainState) -> tuple[TrainState, Rollout, dict]:
+        """``horizon`` vector steps: the rollout [T, N, ...] and its finished-episode counts (summed).
+
+        On a split env (envs/sharding.py) each device steps its own environments for the whole rollout
+        (``sharding.per_device``) and the devices meet once, at its end. Every step draws the noise of all N
+        environments from one key and each device takes its own rows, so the numbers are those of one device.
+        """
+        key, rollout_key = jax.random.split(state.key)
+        num_envs, action_size = self.env.num_envs, self.env.action_size
+
+        def steps(env: VecEnv, carry, whole, device):
+            actor_params, step_keys = whole
+
+            def step(carry, step_key):
+                noise = jax.random.normal(step_key, (num_envs, action_size))
+                noise = jax.lax.dynamic_slice_in_dim(noise, device * env.num_envs, env.num_envs)  # this device's rows
+                return self.collect_step(env, actor_params, carry, noise)
+
+            carry, (rollout, info) = jax.lax.scan(step, carry, step_keys)
+            return carry, rollout, jax.tree.map(jnp.sum, info)
+
+        step_keys = jax.random.split(rollout_key, self.config.horizon)
+        (env_state, episode_return), rollout, info = sharding.per_device(
+            steps, self.env, (state.env_state, state.episode_return), (state.actor_params, step_keys)
+        )
         state = state._replace(
             env_state=env_state,
             episode_return=episode_return,
-            env_steps=state.env_steps + self.env.num_envs,
+            env_steps=state.env_steps + self.config.horizon * num_envs,
             key=key,
         )
-        return state, (entry, {"finished_return_sum": finished_sum, "finished_episodes": finished})
+        return state, rollout, info
 
     # ---- learning ------------------------------------------------------------------------------------------
     def training_batch(self, state: TrainState, rollout: Rollout) -> tuple[TrainState, Batch]:
         """Update the observation statistics with the rollout, then values, GAE and targets; flattened to [T*N]."""
+        # Whole on every device from here on: the update runs whole on each device (see minibatch_step).
+        rollout = sharding.constrain(rollout, self.env.layout and self.env.layout.whole)
         obs_stats = state.actor_params.obs_stats
         if self.config.normalize_obs:
             obs_stats = normalization.update_stats(obs_stats, rollout.obs)
@@ -313,14 +348,12 @@ class Ppo:
     # ---- the jitted chunk ----------------------------------------------------------------------------------
     def cycle(self, state: TrainState, _=None) -> tuple[TrainState, dict]:
         """One rollout and its update."""
-        state, (rollout, collect_info) = jax.lax.scan(
-            lambda s, _: self.collect_step(s), state, None, length=self.config.horizon
-        )
+        state, rollout, collect_info = self.rollout(state)
         state, batch = self.training_batch(state, rollout)
         state, metrics = self.learn(state, batch)
         values, targets = batch.value, batch.target
         metrics["explained_variance"] = 1.0 - jnp.var(targets - values) / jnp.maximum(jnp.var(targets), 1e-8)
-        return state, {k: jnp.sum(v) for k, v in collect_info.items()} | metrics
+        return state, collect_info | metrics
 
     def train_chunk(self, state: TrainState, num_cycles: int) -> tuple[TrainState, dict]:
         """``num_cycles`` rollouts and updates; episode counts summed, diagnostics averaged over the cycles."""
