@@ -2,7 +2,9 @@
 
 Per layer: 64 envs, ``--steps`` vector steps of clipped standard-normal actions as one jitted ``lax.scan``, timed in
 alternating rounds (the order rotating) after a warm-up, so that all layers see the same stretch of the machine.
-Layers: ours with reset mode ``pool`` (the default), ``cond`` and ``where``; ``brax.envs.training.wrap``
+Layers: ours with reset mode ``pool`` (the default), ``cond`` and ``where``; ours (``pool``) with each device
+stepping its own environments for the whole scan (``ours_pool_per_device``: ``sharding.per_device``, as PPO's rollout
+runs since session 15); ``brax.envs.training.wrap``
 (EpisodeWrapper + VmapWrapper + AutoResetWrapper, as Brax's PPO/SAC trainers use it); and our bare vmapped Brax step
 with no episode handling at all (a bound, not a usable env). Figures: env steps/s of each (best and median over the
 rounds), and ours / Brax per reset mode (best against best, and the median of each round's ratio). Prints one JSON
@@ -35,7 +37,7 @@ from envs import brax_env, sharding
 NUM_ENVS = 64
 
 
-def rollout(step, num_envs: int, action_size: int, steps: int):
+def rollout(step, num_envs: int, action_size: int, steps: int, rows=lambda action: action):
     """A scan of ``steps`` vector steps of clipped standard-normal actions: (state, key) -> state (not jitted).
 
     step(state, action [num_envs, action_size]) -> state, for whichever layer is timed.
@@ -46,7 +48,7 @@ def rollout(step, num_envs: int, action_size: int, steps: int):
             state, key = carry
             key, action_key = jax.random.split(key)
             action = jnp.clip(jax.random.normal(action_key, (num_envs, action_size)), -1, 1)
-            return (step(state, action), key), None
+            return (step(state, rows(action)), key), None
 
         return jax.lax.scan(body, (state, key), None, length=steps)[0][0]
 
@@ -61,6 +63,23 @@ def our_layer(name: str, backend: str, mode: str, steps: int, bare: bool = False
     run = jax.jit(rollout(step, NUM_ENVS, env.action_size, steps), donate_argnums=0)
     state = jax.jit(env.reset)(jax.random.PRNGKey(1))
     return (lambda state, r: run(state, jax.random.PRNGKey(r))), state.physics if bare else state
+
+
+def our_layer_per_device(name: str, backend: str, steps: int):
+    """As :func:`our_layer` with reset ``pool``, but each device steps its own environments for the whole scan
+    (``sharding.per_device`` with ``env.share``, as PPO's rollout runs): the actions of all environments are drawn
+    on every device, which takes its own rows, and nothing moves between the devices until the scan ends."""
+    env = brax_env.make_vec_env(name, backend, NUM_ENVS, 1000, spread=True)
+
+    def on_device(share, state, key, device):
+        def rows(action):
+            return jax.lax.dynamic_slice_in_dim(action, device * share.num_envs, share.num_envs)
+
+        step = rollout(lambda s, action: share.step(s, action)[0], NUM_ENVS, share.action_size, steps, rows)
+        return step(state, key), jnp.zeros((steps, share.num_envs)), jnp.zeros(())
+
+    run = jax.jit(lambda state, key: sharding.per_device(on_device, env, state, key)[0], donate_argnums=0)
+    return (lambda state, r: run(state, jax.random.PRNGKey(r))), jax.jit(env.reset)(jax.random.PRNGKey(1))
 
 
 def brax_layer(name: str, backend: str, steps: int):
@@ -88,6 +107,7 @@ def main():
         raise SystemExit(f"error: --host-devices={devices} must divide the {NUM_ENVS} environments")
     envs.enable_compilation_cache()
     layers = {f"ours_{mode}": our_layer(args.env, args.backend, mode, args.steps) for mode in brax_env.RESET_MODES}
+    layers["ours_pool_per_device"] = our_layer_per_device(args.env, args.backend, args.steps)
     layers["brax_training_wrap"] = brax_layer(args.env, args.backend, args.steps)
     layers["bare_step_no_reset"] = our_layer(args.env, args.backend, "pool", args.steps, bare=True)
     # Two warm-up calls: the first compiles for the initial state's layout, the second for the layout the scan
@@ -105,13 +125,14 @@ def main():
     seconds = {k: np.array(v) for k, v in interleaved_seconds({k: timer(k) for k in layers}, args.rounds).items()}
     steps = NUM_ENVS * args.steps
     brax = seconds["brax_training_wrap"]
+    modes = (*brax_env.RESET_MODES, "pool_per_device")
     result = {"benchmark": "env_layer", "env": args.env, "backend": args.backend, "num_envs": NUM_ENVS,
               "steps": args.steps, "rounds": args.rounds, "host_devices": devices,
               "env_steps_per_s": {k: steps / v.min() for k, v in seconds.items()},
               "env_steps_per_s_median": {k: steps / float(np.median(v)) for k, v in seconds.items()},
-              **{f"{mode}_vs_brax": brax.min() / seconds[f"ours_{mode}"].min() for mode in brax_env.RESET_MODES},
-              **{f"{mode}_vs_brax_median": float(np.median(brax / seconds[f"ours_{mode}"]))
-                 for mode in brax_env.RESET_MODES}}
+              **{f"{mode}_vs_brax": brax.min() / seconds[f"ours_{mode}"].min() for mode in modes},
+              **{f"{mode}_vs_brax_median": float(np.median(brax / seconds[f"ours_{mode}"])) for mode in modes},
+              "per_device_vs_pool_median": float(np.median(seconds["ours_pool"] / seconds["ours_pool_per_device"]))}
     print(json.dumps(result))
 
 
