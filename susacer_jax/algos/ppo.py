@@ -2,8 +2,10 @@
 one TrainState pytree, on the same environment layer, evaluator and run folder as SusACER.
 
 A cycle is one rollout of ``horizon`` vector steps over every environment (kept in a rollout array, not the replay
-buffer), then ``epochs`` passes over it in shuffled minibatches of ``minibatch_size`` environment steps. The jitted
-training chunk is ``lax.scan`` over cycles, as for ACER; the numbers a sweep varies live in ``TrainState.hyper``.
+buffer; on an env split over CPU devices each device steps its own environments for the whole rollout, see
+``Ppo.rollout``), then ``epochs`` passes over it in shuffled minibatches of ``minibatch_size`` environment steps.
+The jitted training chunk is ``lax.scan`` over cycles, as for ACER; the numbers a sweep varies live in
+``TrainState.hyper``.
 
 Choices where the paper is silent or ambiguous (the paper's PPO numbers most likely came from RLlib runs,
 ``shared/reference/released_code.md`` §8; its "value clipping 10 / target KL 0.01" are RLlib's ``vf_clip_param``
