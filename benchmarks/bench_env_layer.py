@@ -73,7 +73,7 @@ def our_layer_per_device(name: str, backend: str, steps: int):
 
     def on_device(share, state, key, device):
         def rows(action):
-            return jax.lax.dynamic_slice_in_dim(action, device * share.num_envs, share.num_envs)
+            return sharding.device_rows(action, device, share.num_envs)
 
         step = rollout(lambda s, action: share.step(s, action)[0], NUM_ENVS, share.action_size, steps, rows)
         return step(state, key), jnp.zeros((steps, share.num_envs)), jnp.zeros(())

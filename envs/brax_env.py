@@ -185,8 +185,7 @@ def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, re
             )
         else:
             physics = _select_envs(ended, next_starts(state.key), stepped)
-        keys = jnp.where(ended.reshape(ended.shape + (1,) * (state.key.ndim - 1)), _split_per_env(state.key)[0],
-                         state.key)
+        keys = _select_envs(ended, _split_per_env(state.key)[0], state.key)
 
         next_obs = physics.obs.astype(jnp.float32)
         next_state = laid_out(EnvState(

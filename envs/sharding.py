@@ -146,6 +146,15 @@ def per_device(fn: Any, env: Any, per_env: Any, whole: Any) -> tuple[Any, Any, A
                          out_specs=out_specs, check_vma=False)(per_env, whole)
 
 
+def device_rows(whole: Any, device: Any, rows: int) -> Any:
+    """Device ``device``'s rows [device * rows, (device + 1) * rows) of an array drawn whole on every device (inside
+    :func:`per_device`, where ``rows`` is ``env.share.num_envs``): each device draws the same numbers for all
+    environments and keeps its own, so a split run acts as a run on one device does."""
+    import jax
+
+    return jax.lax.dynamic_slice_in_dim(whole, device * rows, rows)
+
+
 def constrain(tree: Any, sharding: Any) -> Any:
     """``tree`` with every leaf laid out as ``sharding`` (inside jit); unchanged when ``sharding`` is None."""
     import jax

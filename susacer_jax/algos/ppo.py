@@ -234,8 +234,7 @@ class Ppo:
             actor_params, step_keys = whole
 
             def step(carry, step_key):
-                noise = jax.random.normal(step_key, (num_envs, action_size))
-                noise = jax.lax.dynamic_slice_in_dim(noise, device * env.num_envs, env.num_envs)  # this device's rows
+                noise = sharding.device_rows(jax.random.normal(step_key, (num_envs, action_size)), device, env.num_envs)
                 return self.collect_step(env, actor_params, carry, noise)
 
             carry, (rollout, info) = jax.lax.scan(step, carry, step_keys)
