@@ -12,17 +12,23 @@ Unmatched: time limits (ours bootstraps from V(final observation); Brax's GAE ma
 orthogonal as SB3, Brax LeCun-uniform); shuffling (ours over environment steps, Brax over whole unrolls); Brax's
 observation normaliser does not clip, ours clips normalised observations to +-10. Figures: env steps/s while
 learning (compile and evaluation excluded) and the return of the last evaluation at the same budget; per env the
-ratio ours / Brax of steps/s (target >= 1) and the difference of returns. Prints one JSON line.
+ratio ours / Brax of steps/s (target >= 1), the median of the ratios of the same interval of the two runs of a seed
+(``steps_per_s_ratio_median_of_pairs``: the two runs take turns interval by interval, train_compare.take_turns) and
+the difference of returns. Prints one JSON line.
 
     python benchmarks/bench_ppo.py [--steps 300000] [--envs hopper halfcheetah] [--seeds 0 1 2] [--frozen] [--evals 4]
 
 --frozen sets both learning rates to 1e-12 and turns observation normalisation off (a changing normaliser would
 change a frozen network's actions), so both policies stay at their initialisation and both trainers step
 statistically the same states: the steps/s ratio then compares the trainers alone, not the states their policies
-reach (a Brax generalized step costs more in some states than in others). Returns are meaningless then.
+reach. Returns are meaningless then. (It was written to explain why Brax's rate climbed during learning runs; in
+session 16 that climb turned out to be a second compilation in Brax's second epoch, caused by this benchmark's
+stand-in for ``jax.device_put_replicated``, and the machine's swings, which fell on one side while the two runs
+ran one after the other.)
 
 --evals sets the number of evaluation intervals (default 4): each is one epoch of Brax's trainer and one chunk of
-ours, so more of them show how each side's rate moves during a run. The budget is rounded up to whole evaluation
+ours, so more of them show how each side's rate moves during a run and give more pairs to the median (session 16
+ran 12). The budget is rounded up to whole evaluation
 intervals of whole rollouts (evals x 2048 steps), for both sides.
 """
 
@@ -43,7 +49,7 @@ HIDDEN = (64, 64)
 
 
 def ours_ppo(env_name: str, backend: str, steps: int, seed: int, lr: float = LR, normalize: bool = True,
-             evals: int = EVALS) -> dict:
+             evals: int = EVALS, report=lambda: None) -> dict:
     return ours([
         f"env={env_name}", f"env.backend={backend}", f"num_envs={NUM_ENVS}", f"total_timesteps={steps}",
         f"eval.interval={steps // evals}", "eval.episodes=5", f"seed={seed}", "algo=ppo",
@@ -53,11 +59,11 @@ def ours_ppo(env_name: str, backend: str, steps: int, seed: int, lr: float = LR,
         "algo.target_kl=null", "algo.value_clip=null", f"algo.normalize_obs={str(normalize).lower()}",
         "algo.init_log_std=0.0",
         f"algo.hidden_sizes=[{','.join(map(str, HIDDEN))}]", "algo.activation=tanh",
-    ])
+    ], report)
 
 
 def brax_matched(env_name: str, backend: str, steps: int, seed: int, lr: float = LR, normalize: bool = True,
-                 evals: int = EVALS) -> dict:
+                 evals: int = EVALS, report=lambda: None) -> dict:
     import flax.linen as nn
     from brax.training.agents.ppo import networks as ppo_networks
 
@@ -66,7 +72,7 @@ def brax_matched(env_name: str, backend: str, steps: int, seed: int, lr: float =
         activation=nn.tanh, distribution_type="normal", noise_std_type="log", init_noise_std=1.0,
     )
     return brax_ppo(
-        env_name, backend, steps, num_envs=NUM_ENVS, unroll_length=HORIZON, batch_size=NUM_ENVS // MINIBATCHES,
+        env_name, backend, steps, report, num_envs=NUM_ENVS, unroll_length=HORIZON, batch_size=NUM_ENVS // MINIBATCHES,
         num_minibatches=MINIBATCHES, num_updates_per_batch=EPOCHS, learning_rate=lr, entropy_cost=0.0,
         discounting=GAMMA, gae_lambda=LAMBDA, clipping_epsilon=CLIP, vf_loss_coefficient=0.5, max_grad_norm=0.5,
         normalize_advantage=True, normalize_observations=normalize, reward_scaling=1.0,
@@ -91,8 +97,9 @@ def main():
     normalize = not args.frozen
     result |= compare(
         args.envs, args.seeds,
-        lambda env_name, seed: ours_ppo(env_name, args.backend, steps, seed, lr, normalize, args.evals),
-        lambda env_name, seed: brax_matched(env_name, args.backend, steps, seed, lr, normalize, args.evals),
+        lambda env_name, seed, report: ours_ppo(env_name, args.backend, steps, seed, lr, normalize, args.evals, report),
+        lambda env_name, seed, report: brax_matched(env_name, args.backend, steps, seed, lr, normalize, args.evals,
+                                                     report),
     )
     print(json.dumps(result))
 

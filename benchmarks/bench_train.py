@@ -25,14 +25,14 @@ from train_compare import brax_sac, compare, comparison_parser, ours, use_host_d
 NUM_ENVS, BATCH, LEARNING_STARTS, EVALS = 64, 256, 10_240, 5
 
 
-def ours_susacer(env_name: str, backend: str, steps: int, seed: int) -> dict:
+def ours_susacer(env_name: str, backend: str, steps: int, seed: int, report=lambda: None) -> dict:
     return ours([f"env={env_name}", f"env.backend={backend}", f"num_envs={NUM_ENVS}", f"total_timesteps={steps}",
                  f"seed={seed}", f"eval.interval={steps // EVALS}", f"algo.batch_size={BATCH}",
-                 f"algo.updates_per_step={1 / NUM_ENVS}", f"algo.learning_starts={LEARNING_STARTS}"])
+                 f"algo.updates_per_step={1 / NUM_ENVS}", f"algo.learning_starts={LEARNING_STARTS}"], report)
 
 
-def brax_defaults(env_name: str, backend: str, steps: int, seed: int) -> dict:
-    return brax_sac(env_name, backend, steps, num_envs=NUM_ENVS, num_eval_envs=5, batch_size=BATCH,
+def brax_defaults(env_name: str, backend: str, steps: int, seed: int, report=lambda: None) -> dict:
+    return brax_sac(env_name, backend, steps, report, num_envs=NUM_ENVS, num_eval_envs=5, batch_size=BATCH,
                     grad_updates_per_step=1, min_replay_size=LEARNING_STARTS, max_replay_size=1_000_000,
                     num_evals=EVALS + 1, seed=seed)  # Brax's first evaluation is at step 0
 
@@ -48,8 +48,8 @@ def main():
               "ours": "susacer", "brax": "sac", "target_ratio": 1.0}
     result |= compare(
         args.envs, args.seeds,
-        lambda env_name, seed: ours_susacer(env_name, args.backend, args.steps, seed),
-        lambda env_name, seed: brax_defaults(env_name, args.backend, args.steps, seed),
+        lambda env_name, seed, report: ours_susacer(env_name, args.backend, args.steps, seed, report),
+        lambda env_name, seed, report: brax_defaults(env_name, args.backend, args.steps, seed, report),
     )
     print(json.dumps(result))
 

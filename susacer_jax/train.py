@@ -14,6 +14,7 @@ import shutil
 import sys
 import time
 from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -113,8 +114,14 @@ def build_agent(plan: RunPlan, env: envs.VecEnv):
     return lookup(plan.algo_name).make(env, plan.algo)
 
 
-def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, Any]:
+def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print,
+          progress_fn: Callable[[int, dict], None] | None = None) -> dict[str, Any]:
     """Run one training run described by ``cfg`` and write its run folder; returns the summary.
+
+    ``progress_fn(step, row)``, when given, is called after every evaluation (as Brax's trainers call theirs): at
+    step 0 with the evaluation's row of evaluations.csv, after every chunk with that row and the chunk's row of
+    metrics.csv (``train_s``, the losses, ...). It runs outside the timed part of the loop, so the time it takes
+    does not count in ``train_s`` or in the env steps/s.
 
     With ``cfg.resume`` set (see ``checkpoint.resume_config``), the run continues from the newest valid checkpoint
     in ``run_dir`` (or starts from scratch when there is none) and writes the same evaluations as a run that was
@@ -196,7 +203,10 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
 
     try:
         if restored is None:
-            run_log.evaluation(0, run_evaluation(0, 0))
+            first_eval = run_evaluation(0, 0)
+            run_log.evaluation(0, first_eval)
+            if progress_fn is not None:
+                progress_fn(0, first_eval)
         for chunk in range(first_chunk, plan.num_chunks + 1):
             chunk_start = time.perf_counter()
             state, metrics = compiled_chunk(state)
@@ -214,6 +224,8 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print) -> dict[str, A
             eta = (plan.env_steps - step) * (time.perf_counter() - start - compile_s) / done_here
             run_log.evaluation(step, last_eval, metrics_row, steps_per_s=done_here / train_here, eta_s=eta,
                                updates=int(jax.device_get(state.updates)))
+            if progress_fn is not None:
+                progress_fn(step, {**metrics_row, **last_eval})
         if first_chunk > plan.num_chunks:
             log(f"nothing to train: the run already has {(first_chunk - 1) * plan.steps_per_chunk} env steps "
                 f"(pass total_timesteps=N with a larger N to extend it)")

@@ -1,14 +1,16 @@
 """The benchmarks' own arithmetic: the update's FLOP floor (worked out by hand), the interleaved timing order and
-the alternating order of the ours-vs-Brax training comparisons."""
+the turn-taking and alternating order of the ours-vs-Brax training comparisons."""
 
 import sys
 from pathlib import Path
+
+import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 from bench_update import shape_timer, update_floor_flops, update_matmul_shapes  # noqa: E402
 from measure import interleaved_seconds  # noqa: E402
-from train_compare import compare  # noqa: E402
+from train_compare import compare, summarize, take_turns  # noqa: E402
 
 
 def test_update_floor_flops_by_hand():
@@ -54,27 +56,70 @@ def test_interleaved_seconds_rotates_the_order_and_keeps_every_round():
     assert seconds == {"a": [1.0] * 4, "b": [2.0] * 4, "c": [3.0] * 4}
 
 
-def test_compare_alternates_which_side_runs_first_and_keeps_each_seeds_result():
-    # The two trainers are replaced by recorders (this isolates the ordering and bookkeeping of compare); each
-    # returns the fields summarize reads, with rates that identify the side and the seed.
+def _recorder(calls, name, reports, rate=0.0, fail_at=None):
+    """A stand-in for one trainer (this isolates the turn-taking and bookkeeping of compare / take_turns): it records
+    each stretch of work it does between progress reports, and returns the fields summarize reads."""
+
+    def run(env_name, seed, report):
+        for k in range(reports):
+            calls.append((name, seed, k))
+            if k == fail_at:
+                raise RuntimeError(f"{name} failed")
+            report()
+        calls.append((name, seed, "end"))
+        return {"env_steps_per_s": rate + seed, "final_return": float(seed), "curve": [(0, 0.0)],
+                "compile_s": 1.0, "steps_per_s_by_interval": [(10, rate + seed)]}
+
+    return run
+
+
+def test_take_turns_runs_one_side_at_a_time_between_reports():
     calls = []
+    take_turns({"ours": lambda report: _recorder(calls, "ours", 2)("e", 0, report),
+                "brax": lambda report: _recorder(calls, "brax", 2)("e", 0, report)})
+    assert calls == [("ours", 0, 0), ("brax", 0, 0), ("ours", 0, 1), ("brax", 0, 1), ("ours", 0, "end"),
+                     ("brax", 0, "end")]
+    # A side with fewer reports finishes first; the other then runs on alone.
+    calls.clear()
+    take_turns({"brax": lambda report: _recorder(calls, "brax", 3)("e", 0, report),
+                "ours": lambda report: _recorder(calls, "ours", 1)("e", 0, report)})
+    assert calls == [("brax", 0, 0), ("ours", 0, 0), ("brax", 0, 1), ("ours", 0, "end"), ("brax", 0, 2),
+                     ("brax", 0, "end")]
 
-    def side(name, rate):
-        def run(env_name, seed):
-            calls.append((name, env_name, seed))
-            return {"env_steps_per_s": rate + seed, "final_return": float(seed), "curve": [(0, 0.0)],
-                    "compile_s": 1.0, "steps_per_s_by_interval": [(10, rate + seed)]}
 
-        return run
+def test_take_turns_raises_a_sides_error_after_the_other_finishes():
+    calls = []
+    with pytest.raises(RuntimeError, match="brax failed"):
+        take_turns({"ours": lambda report: _recorder(calls, "ours", 3)("e", 0, report),
+                    "brax": lambda report: _recorder(calls, "brax", 3, fail_at=1)("e", 0, report)})
+    assert calls == [("ours", 0, 0), ("brax", 0, 0), ("ours", 0, 1), ("brax", 0, 1), ("ours", 0, 2),
+                     ("ours", 0, "end")]
 
-    result = compare(["hopper"], [0, 1, 2], side("ours", 100.0), side("brax", 200.0))
-    assert calls == [("ours", "hopper", 0), ("brax", "hopper", 0), ("brax", "hopper", 1), ("ours", "hopper", 1),
-                     ("ours", "hopper", 2), ("brax", "hopper", 2)]
+
+def test_compare_alternates_which_side_starts_and_keeps_each_seeds_result():
+    calls = []
+    result = compare(["hopper"], [0, 1, 2], _recorder(calls, "ours", 1, 100.0), _recorder(calls, "brax", 1, 200.0))
+    turns = lambda first, second, seed: [(first, seed, 0), (second, seed, 0), (first, seed, "end"),
+                                         (second, seed, "end")]
+    assert calls == turns("ours", "brax", 0) + turns("brax", "ours", 1) + turns("ours", "brax", 2)
     row = result["hopper"]
     assert row["first"] == ["ours", "brax", "ours"]
     assert row["ours"]["env_steps_per_s"] == 101.0 and row["brax"]["env_steps_per_s"] == 201.0
     assert row["steps_per_s_ratio"] == 101.0 / 201.0
     assert row["ours"]["final_returns"] == row["brax"]["final_returns"] == [0.0, 1.0, 2.0]
+
+
+def test_summarize_median_of_pairs_leaves_out_each_seeds_first_interval():
+    def run(rates):
+        return {"env_steps_per_s": 1.0, "final_return": 0.0, "curve": [], "compile_s": 0.0,
+                "steps_per_s_by_interval": [(10 * (i + 1), rate) for i, rate in enumerate(rates)]}
+
+    # Pairs after the first interval: seed 0 (90/100, 120/100), seed 1 (100/200, 300/200) -> 0.9, 1.2, 0.5, 1.5;
+    # their median is (0.9 + 1.2) / 2. The first intervals (1000 against 1) are left out.
+    row = summarize({"ours": [run([1000, 90, 120]), run([1000, 100, 300])],
+                     "brax": [run([1, 100, 100]), run([1, 200, 200])]})
+    assert row["steps_per_s_ratio_median_of_pairs"] == pytest.approx(1.05)
+    assert row["steps_per_s_ratio_by_interval"] == pytest.approx([1000.0, 95 / 150, 210 / 150])
 
 
 def test_update_benchmark_programs_run_and_move_the_parameters():

@@ -74,10 +74,12 @@ def _read_csv(path):
 
 def test_run_folder_determinism_and_one_compilation(tmp_path):
     cfg = compose_config(*TINY, "seed=3")
-    summaries = []
+    summaries, reports = [], []
     for name in ("a", "b"):
         train_module.TRACE_COUNTS.clear()
-        summaries.append(train_module.train(cfg, tmp_path / name, log=lambda *_: None))
+        # Run a reports its progress (as Brax's trainers call progress_fn); b does not, and must write the same.
+        progress_fn = (lambda step, row: reports.append((step, row))) if name == "a" else None
+        summaries.append(train_module.train(cfg, tmp_path / name, log=lambda *_: None, progress_fn=progress_fn))
         # 3 chunks and 4 evaluations, each function traced (so compiled) once.
         assert train_module.TRACE_COUNTS == {"train_chunk": 1, "evaluate": 1}
     run = tmp_path / "a"
@@ -97,6 +99,12 @@ def test_run_folder_determinism_and_one_compilation(tmp_path):
     assert config["env"]["name"] == "inverted_pendulum" and config["env"]["backend"] == "generalized"
     assert config["seed"] == 3
     assert (tmp_path / "a" / "evaluations.csv").read_text() == (tmp_path / "b" / "evaluations.csv").read_text()
+    # progress_fn: once per evaluation, with that evaluation's row (and after a chunk, the chunk's metrics row too).
+    assert [step for step, _ in reports] == [0, 400, 800, 1200]
+    assert [row["return_mean"] for _, row in reports] == pytest.approx([float(r["return_mean"]) for r in rows])
+    metrics = _read_csv(run / "metrics.csv")
+    assert "train_s" not in reports[0][1]
+    assert [row["train_s"] for _, row in reports[1:]] == pytest.approx([float(r["train_s"]) for r in metrics])
 
 
 def test_cli_writes_run_folder(tmp_path):
