@@ -9,8 +9,10 @@ hopper generalized, 64 envs, 32-step scans, median of 7 rounds): 2320 env steps/
 The physics state is split, and it stays split from step to step (it is the scan's carry). What an agent
 reads from a step (observations, rewards, the end-of-episode flags) is gathered whole onto every device, so the
 agent acts the same on every device. Gathering the physics state as well after every step cancelled the gain
-(2144 vs 2216 env steps/s). Code that can act per device instead (PPO's rollout) runs under :func:`per_device`:
-each device steps its own environments (``VecEnv.share``) with nothing gathered until it returns.
+(2144 vs 2216 env steps/s). The trainers act per device instead, under :func:`per_device`: each device steps its
+own environments (``VecEnv.share``) with nothing gathered until it returns; PPO for a whole rollout (since session
+15), the off-policy algorithms for each collection step (since session 16; their devices meet at every gradient
+step's mean anyway). ``env.step`` on a split env remains for code that reads every environment at every step.
 The replay buffer ([rows, num_envs, ...]) is split by environment as the physics is
 (``EnvLayout.stacked``, used by ``susacer_jax.algos.off_policy.split_by_env``), and the off-policy updates are data
 parallel as Brax's trainers are (:func:`mean_over_devices`): each device samples its share of a minibatch from its

@@ -35,12 +35,18 @@ def tanh_log_det_jacobian(pre_tanh: jax.Array) -> jax.Array:
 
 
 def tanh_gaussian_sample(key: jax.Array, mean: jax.Array, log_std: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """A reparameterised draw a = tanh(mean + std * eps) and its log-density
+    """A reparameterised draw a = tanh(mean + std * eps), eps ~ N(0, I), and its log-density
     log N(u; mean, std^2 I) - sum_k log(1 - tanh(u_k)^2) (change of variables through tanh).
 
     Args: mean, log_std: [..., action_dim]. Returns: (action [..., action_dim] in (-1, 1), log_prob [...]).
     """
+    return tanh_gaussian(jax.random.normal(key, mean.shape), mean, log_std)
+
+
+def tanh_gaussian(noise: jax.Array, mean: jax.Array, log_std: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """:func:`tanh_gaussian_sample` with its standard-normal ``noise`` [..., action_dim] given (drawn elsewhere,
+    e.g. for all environments at once while each device acts for its own)."""
     std = jnp.exp(log_std)
-    pre_tanh = mean + std * jax.random.normal(key, mean.shape)
+    pre_tanh = mean + std * noise
     log_prob = gaussian_log_prob(pre_tanh, mean, std) - tanh_log_det_jacobian(pre_tanh)
     return jnp.tanh(pre_tanh), log_prob

@@ -220,3 +220,60 @@ def test_ppo_rollout_per_device_equals_the_one_device_rollout():
     assert out["rollout_spec"] in ("P(None, 'envs')", "PartitionSpec(None, 'envs')"), out
     assert min(out["ends_per_env"]) >= 4, out  # every slot took at least 4 fresh starts: the pool was redrawn
     assert out["max_relative_difference"] <= 1e-4, out
+
+
+OFF_POLICY_COLLECT_SCRIPT = textwrap.dedent("""
+    import json
+    import jax, numpy as np
+    import envs
+    from susacer_jax.algos import sac, acer
+    assert len(jax.devices()) == 2
+    small = dict(hidden_sizes=(16,), batch_size=16, capacity_per_env=64, learning_starts=0)
+    agents = {"sussac": (sac.make_sac, sac.SacConfig(hold_limit=3, **small), sac.make_hyper(
+                  e0=3.0, te=1e5, actor_lr=3e-4, critic_lr=3e-4, alpha_lr=3e-4, tau=0.005, gamma=0.99,
+                  reward_scale=1.0)),
+              "susacer": (acer.make_acer, acer.AcerConfig(n=3, **small), acer.make_hyper(
+                  e0=3.0, te=1e5, actor_lr=3e-5, critic_lr=1e-4, b=2.0, sigma0=0.3, gamma=0.99, bound_penalty=0.1))}
+    out = {}
+    for name, (make, config, hyper) in agents.items():
+        results = {}
+        for spread in (True, False):
+            env = envs.make("hopper", "generalized", num_envs=4, episode_length=7, spread=spread)
+            agent = make(env, config)
+            state = jax.jit(agent.init)(jax.random.PRNGKey(0), hyper)
+            state, info = jax.jit(lambda s: jax.lax.scan(lambda s, _: agent.collect_step(s), s, None, length=30))(state)
+            results[spread] = (state.replay.data, state.env_state.obs, state.sustain, state.episode_return, info)
+            out[f"{name}_devices_{spread}"] = env.devices
+            if spread:
+                out[f"{name}_buffer_spec"] = str(state.replay.data.obs.sharding.spec)
+        split, whole = results[True], results[False]
+        data = whole[0]
+        out[f"{name}_ends_per_env"] = np.asarray(data.terminated | data.truncated)[:30].sum(axis=0).tolist()
+        out[f"{name}_held_fraction"] = float(1 - np.asarray(data.new)[:30].mean())
+        out[f"{name}_max_relative_difference"] = max(
+            float(np.max(np.abs(np.asarray(a, np.float64) - np.asarray(b, np.float64)) / np.maximum(1.0, np.abs(b))))
+            for a, b in zip(jax.tree.leaves(split), jax.tree.leaves(whole)))
+    print(json.dumps(out))
+""")
+
+
+def test_off_policy_collection_per_device_equals_the_one_device_collection():
+    """Two forced CPU devices, hopper, 4 envs, 30 collection steps of SusSAC and of SusACER (E_0 3, so about half
+    the steps hold the previous action) with episodes of at most 7 steps: each device acts for and steps its own
+    two environments (``off_policy.collect_step`` under ``sharding.per_device``), the buffer stays split by
+    environment, and the buffer, observations, sustain state, episode returns and per-step counts equal those of
+    one device: each device takes its rows of the noise and of the sustain keys drawn for all four environments.
+
+    Tolerance: as the PPO rollout's above (1e-4 relative; 1.9e-6 measured). A device taking another device's rows
+    of the noise and keys gave 5.0 (SusSAC) and 31 (SusACER)."""
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    done = subprocess.run([sys.executable, "-c", OFF_POLICY_COLLECT_SCRIPT], cwd=REPO, env=env, capture_output=True,
+                          text=True, timeout=900)
+    assert done.returncode == 0, done.stderr[-3000:]
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    for name in ("sussac", "susacer"):
+        assert out[f"{name}_devices_True"] == 2 and out[f"{name}_devices_False"] == 1
+        assert out[f"{name}_buffer_spec"] in ("P(None, 'envs')", "PartitionSpec(None, 'envs')"), out
+        assert min(out[f"{name}_ends_per_env"]) >= 4, out  # fresh starts from the pool on both layouts
+        assert 0.2 <= out[f"{name}_held_fraction"] <= 0.8, out  # the sustain process held actions
+        assert out[f"{name}_max_relative_difference"] <= 1e-4, out

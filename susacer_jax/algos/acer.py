@@ -130,12 +130,13 @@ class Acer:
         """One vector step: the Gaussian behaviour policy with the sustain process, env step, replay add."""
         schedule = self.schedule(state.env_steps, state.hyper)
 
-        def policy(obs, noise_key):
-            mean = self.mean_action(state.actor_params, obs)
-            candidate = mean + schedule.std * jax.random.normal(noise_key, mean.shape)
-            return candidate, lambda action: gaussian_log_prob(action, mean, schedule.std)
+        def policy(inputs, obs, noise):
+            actor_params, std = inputs
+            mean = self.mean_action(actor_params, obs)
+            return mean + std * noise, lambda action: gaussian_log_prob(action, mean, std)
 
-        return off_policy.collect_step(self.env, state, policy, schedule.p, self.config.n)
+        return off_policy.collect_step(self.env, state, policy, (state.actor_params, schedule.std), schedule.p,
+                                       self.config.n)
 
     # ---- learning ------------------------------------------------------------------------------------------
     def sample_minibatch(self, buffer: replay.ReplayState, key: jax.Array, batch_size: int) -> replay.Trajectories:

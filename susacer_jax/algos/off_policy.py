@@ -15,9 +15,11 @@ from envs import VecEnv, sharding
 from susacer_jax import replay, sustain
 from susacer_jax.algos.common import adam_step, all_finite, track_episodes  # noqa: F401  (used as off_policy.*)
 
-# policy(obs [num_envs, obs_dim], key) -> (candidate [num_envs, action_dim], log_prob(action) -> [num_envs]): a
-# fresh draw from the behaviour policy, and the behaviour log-density of whichever action is executed.
-Policy = Callable[[jax.Array, jax.Array], tuple[jax.Array, Callable[[jax.Array], jax.Array]]]
+# policy(inputs, obs [n, obs_dim], noise [n, action_dim]) -> (candidate [n, action_dim], log_prob(action) -> [n]):
+# a draw from the behaviour policy made from standard-normal noise, and the behaviour log-density of whichever
+# action is executed. inputs: the pytree the policy reads (its parameters, the schedule's std), passed in rather
+# than closed over because the policy runs inside each device's program (sharding.per_device).
+Policy = Callable[[Any, jax.Array, jax.Array], tuple[jax.Array, Callable[[jax.Array], jax.Array]]]
 
 
 def empty_replay(env: VecEnv, env_state, capacity_per_env: int) -> replay.ReplayState:
@@ -87,48 +89,70 @@ def minibatch_gradients(env: VecEnv, state, batch_size: int, sample: Callable, g
     return sharding.mean_over_devices(on_device, layout, state.replay.data, whole)
 
 
-def collect_step(env: VecEnv, state, policy: Policy, p: jax.Array, hold_limit: int) -> tuple[Any, dict]:
+def collect_step(env: VecEnv, state, policy: Policy, policy_inputs: Any, p: jax.Array,
+                 hold_limit: int) -> tuple[Any, dict]:
     """One vector step: the behaviour policy's candidate, the sustain decision (keep the held action with
     probability 1 - p; new at episode starts and after ``hold_limit`` steps), env step, replay add, episode returns.
 
     With p = 1 every step takes the candidate: the plain algorithm (ACER, SAC).
+
+    On a split env each device acts for and steps its own environments (``sharding.per_device``): nothing an agent
+    reads is gathered whole, and the devices meet at the gradient step's mean instead (minibatch_gradients). The
+    noise and the sustain keys are drawn for all environments and each device takes its rows, so the numbers are
+    those of one device. Measured for PPO's rollout, where the devices meet once per rollout (session 15): stepping
+    per device instead of through ``env.step`` saved 5% of the physics' time.
     """
     key, noise_key, sustain_key = jax.random.split(state.key, 3)
-    obs = state.env_state.obs
-    candidate, log_prob = policy(obs, noise_key)
-    decision = jax.vmap(sustain.decide, in_axes=(0, 0, 0, 0, 0, None, None))(
-        jax.random.split(sustain_key, env.num_envs),
-        candidate,
-        state.sustain.previous_action,
-        state.sustain.hold_length,
-        state.sustain.episode_start,
-        p,
-        hold_limit,
+    noise = jax.random.normal(noise_key, (env.num_envs, env.action_size))
+    sustain_keys = jax.random.split(sustain_key, env.num_envs)
+
+    def step(env, per_env, whole, device):
+        env_state, sustain_state, episode_return = per_env
+        policy_inputs, noise, sustain_keys, p = whole
+        rows = lambda whole_array: sharding.device_rows(whole_array, device, env.num_envs)
+        obs = env_state.obs
+        candidate, log_prob = policy(policy_inputs, obs, rows(noise))
+        decision = jax.vmap(sustain.decide, in_axes=(0, 0, 0, 0, 0, None, None))(
+            rows(sustain_keys),
+            candidate,
+            sustain_state.previous_action,
+            sustain_state.hold_length,
+            sustain_state.episode_start,
+            p,
+            hold_limit,
+        )
+        env_state, result = env.step(env_state, decision.action)
+        ended = result.terminated | result.truncated
+        transition = replay.Transition(
+            obs=obs,
+            action=decision.action,
+            reward=result.reward,
+            terminated=result.terminated,
+            truncated=result.truncated,
+            next_obs=result.final_obs,
+            new=decision.new,
+            forced=decision.forced,
+            log_prob=log_prob(decision.action),
+            p=jnp.broadcast_to(p, result.reward.shape),
+        )
+        episode_return, finished_sum, finished = track_episodes(episode_return, result.reward, ended)
+        per_env = (env_state, sustain.advance(sustain_state, decision, ended), episode_return, transition)
+        totals = {"finished_return_sum": finished_sum, "finished_episodes": finished,
+                  "new_actions": jnp.sum(decision.new)}
+        return per_env, (), totals
+
+    (env_state, sustain_state, episode_return, transition), _, totals = sharding.per_device(
+        step, env, (state.env_state, state.sustain, state.episode_return), (policy_inputs, noise, sustain_keys, p)
     )
-    env_state, result = env.step(state.env_state, decision.action)
-    ended = result.terminated | result.truncated
-    transition = replay.Transition(
-        obs=obs,
-        action=decision.action,
-        reward=result.reward,
-        terminated=result.terminated,
-        truncated=result.truncated,
-        next_obs=result.final_obs,
-        new=decision.new,
-        forced=decision.forced,
-        log_prob=log_prob(decision.action),
-        p=jnp.broadcast_to(p, result.reward.shape),
-    )
-    episode_return, finished_sum, finished = track_episodes(state.episode_return, result.reward, ended)
     info = {
-        "finished_return_sum": finished_sum,
-        "finished_episodes": finished,
-        "new_action_fraction": jnp.mean(decision.new),
+        "finished_return_sum": totals["finished_return_sum"],
+        "finished_episodes": totals["finished_episodes"],
+        "new_action_fraction": totals["new_actions"] / env.num_envs,
     }
     state = state._replace(
         replay=split_by_env(env, replay.add(state.replay, transition)),
         env_state=env_state,
-        sustain=sustain.advance(state.sustain, decision, ended),
+        sustain=sustain_state,
         episode_return=episode_return,
         env_steps=state.env_steps + env.num_envs,
         key=key,

@@ -23,7 +23,7 @@ from susacer_jax import replay, sac_losses, sustain
 from susacer_jax.algos import off_policy
 from susacer_jax.algos.common import swept_arrays
 from susacer_jax.config import number, plan_networks, plan_replay, plan_schedule, value_at
-from susacer_jax.distributions import tanh_gaussian_sample
+from susacer_jax.distributions import tanh_gaussian, tanh_gaussian_sample
 from susacer_jax.networks import GaussianActor, TwinQ
 
 
@@ -133,14 +133,14 @@ class Sac:
     def collect_step(self, state: TrainState) -> tuple[TrainState, dict]:
         """One vector step: a tanh-Gaussian draw, sustained with probability 1 - p_t; env step; replay add."""
 
-        def policy(obs, noise_key):
-            mean, log_std = self.actor.apply(state.actor_params, obs)
-            candidate, _ = tanh_gaussian_sample(noise_key, mean, log_std)
+        def policy(actor_params, obs, noise):
+            mean, log_std = self.actor.apply(actor_params, obs)
+            candidate, _ = tanh_gaussian(noise, mean, log_std)
             # SAC's losses never read behaviour log-densities (no importance weights): the stored field is 0.
             return candidate, lambda action: jnp.zeros(action.shape[:-1])
 
         p = self.new_action_probability(state.env_steps, state.hyper)
-        return off_policy.collect_step(self.env, state, policy, p, self.config.hold_limit)
+        return off_policy.collect_step(self.env, state, policy, state.actor_params, p, self.config.hold_limit)
 
     def sample_minibatch(self, buffer: replay.ReplayState, key: jax.Array, batch_size: int) -> replay.Transition:
         """``batch_size`` single transitions drawn uniformly over the stored steps (``replay.sample_transitions``)."""
