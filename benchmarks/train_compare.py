@@ -143,6 +143,7 @@ def summarize(runs: dict[str, list[dict]]) -> dict:
     for ours_run, brax_run in zip(runs["ours"], runs["brax"], strict=True):
         rates = zip(ours_run["steps_per_s_by_interval"], brax_run["steps_per_s_by_interval"], strict=True)
         pair_ratios += [ours_rate / brax_rate for (_, ours_rate), (_, brax_rate) in list(rates)[1:]]
+    row["steps_per_s_ratio_pairs"] = pair_ratios  # seed by seed, intervals 2 to N
     row["steps_per_s_ratio_median_of_pairs"] = float(np.median(pair_ratios)) if pair_ratios else float("nan")
     row["return_difference"] = row["ours"]["final_return_mean"] - row["brax"]["final_return_mean"]
     return row

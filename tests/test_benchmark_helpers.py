@@ -118,6 +118,7 @@ def test_summarize_median_of_pairs_leaves_out_each_seeds_first_interval():
     # their median is (0.9 + 1.2) / 2. The first intervals (1000 against 1) are left out.
     row = summarize({"ours": [run([1000, 90, 120]), run([1000, 100, 300])],
                      "brax": [run([1, 100, 100]), run([1, 200, 200])]})
+    assert row["steps_per_s_ratio_pairs"] == pytest.approx([0.9, 1.2, 0.5, 1.5])
     assert row["steps_per_s_ratio_median_of_pairs"] == pytest.approx(1.05)
     assert row["steps_per_s_ratio_by_interval"] == pytest.approx([1000.0, 95 / 150, 210 / 150])
 
