@@ -76,7 +76,7 @@ def our_layer_per_device(name: str, backend: str, steps: int):
             return sharding.device_rows(action, device, share.num_envs)
 
         step = rollout(lambda s, action: share.step(s, action)[0], NUM_ENVS, share.action_size, steps, rows)
-        return step(state, key), jnp.zeros((steps, share.num_envs)), jnp.zeros(())
+        return step(state, key), (), ()  # no per-step outputs, no totals
 
     run = jax.jit(lambda state, key: sharding.per_device(on_device, env, state, key)[0], donate_argnums=0)
     return (lambda state, r: run(state, jax.random.PRNGKey(r))), jax.jit(env.reset)(jax.random.PRNGKey(1))

@@ -28,8 +28,8 @@ ran one after the other.)
 
 --evals sets the number of evaluation intervals (default 4): each is one epoch of Brax's trainer and one chunk of
 ours, so more of them show how each side's rate moves during a run and give more pairs to the median (session 16
-ran 12). The budget is rounded up to whole evaluation
-intervals of whole rollouts (evals x 2048 steps), for both sides.
+ran 12). The budget is rounded up to whole evaluation intervals of whole rollouts (evals x 2048 steps), for both
+sides.
 """
 
 import functools

@@ -77,18 +77,21 @@ def brax_ppo(env_name: str, backend: str, steps: int, report: Callable[[], None]
 def _brax_run(brax_train, env_name: str, backend: str, steps: int, report: Callable[[], None], **settings) -> dict:
     from brax import envs as brax_envs
 
-    if not hasattr(jax, "device_put_replicated"):
+    current = getattr(jax, "device_put_replicated", None)
+    if current is None or getattr(current, "stand_in", False):
         # brax 0.14.2 calls this name, which jax 0.10 removed: the same placement, a leading axis of one copy per
-        # device, placed as jax.pmap places its outputs (a mesh whose one axis is named after the trainer's pmap
-        # axis). Until session 16 the mesh's axis had another name, so Brax's first call of its training epoch
-        # took these arrays with another sharding than its later calls, and its second epoch compiled the epoch
-        # again (about 2.5 s of a 4 s epoch on hopper): every stored figure of Brax's second interval holds it.
+        # device, placed as jax.pmap places its outputs (a mesh whose one axis is named after this trainer's pmap
+        # axis; set again for every run, as the trainer may differ). Until session 16 the mesh's axis had another
+        # name, so Brax's first call of its training epoch took these arrays with another sharding than its later
+        # calls, and its second epoch compiled the epoch again (about 2.5 s of a 4 s epoch on hopper): every
+        # stored figure of Brax's second interval holds it.
         axis_name = sys.modules[brax_train.__module__]._PMAP_AXIS_NAME
 
         def device_put_replicated(x, devices):
             stacked = jax.tree.map(lambda y: np.stack([np.asarray(y)] * len(devices)), x)
             return jax.pmap(lambda tree: tree, axis_name=axis_name, devices=devices)(stacked)
 
+        device_put_replicated.stand_in = True
         jax.device_put_replicated = device_put_replicated
     progress = []
 
