@@ -52,8 +52,14 @@ def _check_choice(field: str, value: object, allowed: tuple[str, ...]) -> None:
 
 
 def make(name: str, backend: str | None = None, num_envs: int = 1, episode_length: int = 1000,
-         spread: bool = False) -> VecEnv:
+         spread: bool = False, time_scale: int = 1) -> VecEnv:
     """`num_envs` auto-resetting copies of env `name` on `backend` (None: DEFAULT_BACKEND[name]).
+
+    time_scale: k >= 1 gives the same task at a k times finer control step (docs/algorithm.md, "Finer control"):
+    `dt` is the env's own divided by k; an episode keeps its length in simulated time (`episode_length` counts
+    control steps of the env's own, the VecEnv's `episode_length` is k times that many env steps); each step's
+    reward is divided by k, so a return keeps its units; the physics integrates as `host_env.finer_physics` says.
+    `StepResult.info` keeps the env's own per-step values (a velocity stays a velocity).
 
     spread: split a Brax env's physics over this process's CPU devices when there are several and their count
     divides num_envs (`envs/sharding.py`; `VecEnv.devices` says how many it uses). Host backends ignore it.
@@ -67,19 +73,22 @@ def make(name: str, backend: str | None = None, num_envs: int = 1, episode_lengt
     _check_choice("backend", backend, BACKENDS)
     positive_int("num_envs", num_envs)
     positive_int("episode_length", episode_length)
+    time_scale = positive_int("time_scale", time_scale)
+    env_steps = int(episode_length) * time_scale
     if backend in HOST_BACKENDS:
         # Not cached: a host env owns worker processes, and a closed one must not be handed out again.
         from envs import host_vec_env
 
-        return host_vec_env.make_host_vec_env(name, backend, int(num_envs), int(episode_length))
-    return _make_brax(name, backend, int(num_envs), int(episode_length), bool(spread))
+        return host_vec_env.make_host_vec_env(name, backend, int(num_envs), env_steps, time_scale=time_scale)
+    return _make_brax(name, backend, int(num_envs), env_steps, bool(spread), time_scale)
 
 
 @functools.cache
-def _make_brax(name: str, backend: str, num_envs: int, episode_length: int, spread: bool = False) -> VecEnv:
+def _make_brax(name: str, backend: str, num_envs: int, episode_length: int, spread: bool = False,
+               time_scale: int = 1) -> VecEnv:
     from envs import brax_env  # deferred so `import envs` stays cheap (brax takes ~2 s to import)
 
-    return brax_env.make_vec_env(name, backend, num_envs, episode_length, spread=spread)
+    return brax_env.make_vec_env(name, backend, num_envs, episode_length, spread=spread, time_scale=time_scale)
 
 
 def enable_compilation_cache(path: str | os.PathLike | None = None, min_compile_time_secs: float = 0.0) -> Path:

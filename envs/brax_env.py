@@ -18,16 +18,20 @@ import jax.numpy as jnp
 
 from envs import sharding
 from envs.core import BRAX_BACKENDS, EnvState, StepResult, VecEnv
+from envs.host_env import finer_physics
 
 RESET_MODES = ("pool", "cond", "where")
 
 
 @functools.cache
-def load_brax_env(name: str, backend: str) -> Any:
+def load_brax_env(name: str, backend: str, time_scale: int = 1) -> Any:
     """The bare `brax.envs.Env` for (name, backend), built once per process.
 
     Building parses the MJCF and converts the model to JAX arrays (about 1 s on CPU, mostly tiny
     compiles of array copies); caching also lets every VecEnv of one env share the same `sys` constants.
+    time_scale: k > 1 makes the control step k times shorter: the env's pipeline steps per control step
+    (`n_frames`) and the integrator step (`sys.opt.timestep`) become `host_env.finer_physics`'s. Brax's rewards
+    read `env.dt`, which follows.
     """
     if backend not in BRAX_BACKENDS:
         raise ValueError(f"env.backend={backend!r} is not one of: {', '.join(BRAX_BACKENDS)}")
@@ -38,7 +42,14 @@ def load_brax_env(name: str, backend: str) -> Any:
         # maintained one), so the warning says nothing to its users; only that message is silenced.
         warnings.filterwarnings("ignore", message="Brax System, piplines and environments are not actively",
                                 category=UserWarning)
-        return brax_envs.get_environment(name, backend=backend)
+        env = brax_envs.get_environment(name, backend=backend)
+    if time_scale > 1:
+        # PipelineEnv keeps its pipeline steps per env step in `_n_frames` (no public setter; every Brax env
+        # takes `n_frames` from its backend-specific defaults, so it is set after building rather than passed).
+        frames, timestep = finer_physics(int(env._n_frames), float(env.sys.opt.timestep), time_scale)
+        env._n_frames = frames
+        env.sys = env.sys.tree_replace({"opt.timestep": timestep})
+    return env
 
 
 @functools.cache
@@ -60,7 +71,7 @@ def import_brax() -> Any:
 
 
 @functools.cache
-def jitted_physics(name: str, backend: str) -> tuple[Any, Any]:
+def jitted_physics(name: str, backend: str, time_scale: int = 1) -> tuple[Any, Any]:
     """(reset, step) of the bare Brax env (name, backend), each wrapped in `jax.jit` once per process.
 
     Tracing Brax's physics in Python is most of what it costs to build a training program (inverted_pendulum,
@@ -70,7 +81,7 @@ def jitted_physics(name: str, backend: str) -> tuple[Any, Any]:
     num_envs: vmap batches the cached trace) traces the physics once. Inside an outer jit the inner call is
     inlined by XLA, so the compiled program is the same.
     """
-    brax_env = load_brax_env(name, backend)
+    brax_env = load_brax_env(name, backend, time_scale)
     return jax.jit(brax_env.reset), jax.jit(brax_env.step)
 
 
@@ -97,8 +108,11 @@ class ResetPool(NamedTuple):
 
 
 def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, reset_mode: str = "pool",
-                 spread: bool = False) -> VecEnv:
-    """Batched Brax env. Inputs are assumed validated by `envs.make`.
+                 spread: bool = False, time_scale: int = 1) -> VecEnv:
+    """Batched Brax env. Inputs are assumed validated by `envs.make`; episode_length counts env steps.
+
+    time_scale: k > 1 steps the physics of a k times shorter control step (`load_brax_env`) and divides each
+    step's reward by k (envs.make says why).
 
     spread: split the physics state over this process's CPU devices when there are several and they divide
     num_envs (`envs/sharding.py`); observations, rewards and flags come back whole on every device. A split env's
@@ -125,8 +139,8 @@ def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, re
     """
     if reset_mode not in RESET_MODES:
         raise ValueError(f"reset_mode={reset_mode!r} is not one of: {', '.join(RESET_MODES)}")
-    brax_env = load_brax_env(name, backend)
-    physics_reset, physics_step = jitted_physics(name, backend)
+    brax_env = load_brax_env(name, backend, time_scale)
+    physics_reset, physics_step = jitted_physics(name, backend, time_scale)
 
     # Brax's `env.observation_size` runs `reset` op by op, compiling each of its hundreds of tiny ops
     # separately: tens of seconds on a CPU, where tracing it costs about one (measured: docs/benchmarks.md).
@@ -219,9 +233,10 @@ def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, re
             key=keys,
             reset_pool=pool,
         ))
+        reward = stepped.reward.astype(jnp.float32)
         result = StepResult(
             obs=next_state.obs,
-            reward=stepped.reward.astype(jnp.float32),
+            reward=reward / time_scale if time_scale > 1 else reward,
             terminated=terminated,
             truncated=truncated,
             final_obs=stepped.obs.astype(jnp.float32),
@@ -245,5 +260,7 @@ def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, re
         action_high=action_high,
         layout=layout,
         # One device's environments, stepped inside sharding.per_device: the same env, not split.
-        share=make_vec_env(name, backend, num_envs // layout.devices, episode_length, reset_mode) if layout else None,
+        share=make_vec_env(name, backend, num_envs // layout.devices, episode_length, reset_mode,
+                           time_scale=time_scale) if layout else None,
+        time_scale=time_scale,
     )

@@ -67,7 +67,7 @@ class VecEnv:
     num_envs: int
     obs_size: int
     action_size: int
-    episode_length: int
+    episode_length: int  # env steps
     dt: float  # simulated seconds per env step
     reset: Callable[[jax.Array], EnvState]
     step: Callable[[EnvState, jax.Array], tuple[EnvState, StepResult]]
@@ -82,6 +82,8 @@ class VecEnv:
     # The host simulator behind a host-backend env (envs.host_env.HostVecEnv: its processes, close()); None for
     # the Brax backends, whose whole state is in EnvState.
     host: Any = None
+    # k of a k times finer control step than the env's own (envs.make): dt, episode_length and rewards are scaled.
+    time_scale: int = 1
 
     @property
     def devices(self) -> int:

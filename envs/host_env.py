@@ -23,6 +23,8 @@ hit and the MDP did not terminate. Actions reach the simulator as the policy gav
 the paper's setup: the env defines what an out-of-range action does (PyBullet's robots clip the torque themselves
 but charge their electricity cost on the action given; MuJoCo clamps the control to its range and charges the
 control cost on the action given). Observations are returned as float32 (MuJoCo's float64 is cast).
+`time_scale` k > 1 shortens each env's control step k times before its first reset (`finer_physics`,
+`_refine_control_step`) and divides its rewards by k; `info` (PyBullet's reward parts) stays the env's own.
 
 Processes: one env steps in this process (no IPC). For num_envs > 1 (`default_workers`), the envs are split
 evenly over min(num_envs, cores) processes: this one plus worker processes. Per vector step the parent sends
@@ -43,6 +45,7 @@ from __future__ import annotations
 import atexit
 import contextlib
 import itertools
+import math
 import numbers
 import os
 import select
@@ -87,6 +90,22 @@ HOST_BACKENDS = ("pybullet", "mujoco")
 PYBULLET_REWARD_PARTS = ("alive", "progress", "electricity_cost", "joints_at_limit_cost", "feet_collision_cost")
 
 
+def finer_physics(substeps: int, integrator_step: float, time_scale: int) -> tuple[int, float]:
+    """How a simulator that integrates ``substeps`` steps of ``integrator_step`` seconds per control step takes a
+    control step ``time_scale`` times shorter: (substeps, integrator step) of the finer control step.
+
+    Where ``time_scale`` divides ``substeps`` the integrator is untouched and the control step takes
+    ``substeps / time_scale`` of its steps, so a held action integrates exactly as before. Elsewhere the control
+    step takes ceil(substeps / time_scale) steps of a shorter integrator step (never a longer one, which could make
+    a stiff simulation unstable). Every backend takes its finer control step from here (docs/algorithm.md,
+    "Finer control").
+    """
+    fine = math.ceil(substeps / time_scale)
+    if fine * time_scale == substeps:
+        return fine, integrator_step
+    return fine, integrator_step * substeps / (time_scale * fine)
+
+
 def row_size(spec: dict[str, Any]) -> int:
     """Floats in one env's reply to a step: obs | final_obs | reward, terminated, truncated | info."""
     return 2 * spec["obs_size"] + 3 + len(spec["info_names"])
@@ -118,12 +137,17 @@ def _import_gymnasium() -> Any:
 class _EnvGroup:
     """k Gymnasium envs stepped in turn, with same-step auto-reset, writing into preallocated float32 rows."""
 
-    def __init__(self, env_id: str, num_envs: int, episode_length: int, make_kwargs: dict[str, Any]):
+    def __init__(self, env_id: str, num_envs: int, episode_length: int, make_kwargs: dict[str, Any],
+                 time_scale: int = 1):
         gym = _import_gymnasium()
         self.envs = [
             gym.make(env_id, max_episode_steps=episode_length, disable_env_checker=True, **make_kwargs)
             for _ in range(num_envs)
         ]
+        self.time_scale = time_scale
+        if time_scale > 1:
+            for env in self.envs:
+                _refine_control_step(env, time_scale)
         # One reset before anything else: PyBullet builds its scene (and dt) on the first reset, and every
         # later seeded reset then starts from the same simulator history.
         for env in self.envs:
@@ -168,7 +192,8 @@ class _EnvGroup:
             final_obs, reward, terminated, truncated, _ = env.step(actions[i])
             row = out[i]
             row[d : 2 * d] = final_obs
-            row[2 * d] = reward
+            # At a k times finer control step each step earns 1/k of its reward, so a return keeps its units.
+            row[2 * d] = reward if self.time_scale == 1 else reward / self.time_scale
             row[2 * d + 1] = terminated
             row[2 * d + 2] = truncated and not terminated
             if self.info_names:
@@ -179,6 +204,32 @@ class _EnvGroup:
         for env in self.envs:
             with contextlib.suppress(Exception):
                 env.close()
+
+
+def _refine_control_step(env: Any, time_scale: int) -> None:
+    """Makes one Gymnasium env's control step ``time_scale`` times shorter (``finer_physics``), before its first
+    reset. PyBullet: the scene's frame_skip and timestep (the scene is built at the first reset). MuJoCo: the env's
+    frame_skip and the model's integrator timestep. ``dt`` follows in both."""
+    unwrapped = env.unwrapped
+    if hasattr(unwrapped, "create_single_player_scene"):
+        make_scene = unwrapped.create_single_player_scene
+
+        def finer_scene(bullet_client: Any) -> Any:
+            scene = make_scene(bullet_client)
+            frames, step = finer_physics(scene.frame_skip, scene.timestep, time_scale)
+            scene.frame_skip = scene.cpp_world.frame_skip = frames
+            scene.timestep = scene.cpp_world.timestep = step
+            scene.dt = step * frames
+            scene.cpp_world.clean_everything()  # sends the new fixedTimeStep and numSubSteps to the engine
+            return scene
+
+        unwrapped.create_single_player_scene = finer_scene
+    elif hasattr(unwrapped, "frame_skip") and hasattr(unwrapped, "model"):
+        unwrapped.frame_skip, unwrapped.model.opt.timestep = finer_physics(
+            int(unwrapped.frame_skip), float(unwrapped.model.opt.timestep), time_scale)
+    else:
+        raise ValueError(f"env.time_scale={time_scale}: {env.spec.id} is neither a PyBullet nor a MuJoCo env, so "
+                         "its control step cannot be split")
 
 
 @contextlib.contextmanager
@@ -202,10 +253,10 @@ def _worker_main(fd: int) -> None:
     conn = Connection(fd)
     try:
         try:
-            env_id, num_envs, episode_length, make_kwargs, sys_path = conn.recv()
+            env_id, num_envs, episode_length, make_kwargs, time_scale, sys_path = conn.recv()
             sys.path[:] = sys_path  # so that make_kwargs and custom entry points resolve as in the parent
             with _quiet_stderr():  # PyBullet prints "pybullet build time" there; failures come back as tracebacks
-                group = _EnvGroup(env_id, num_envs, episode_length, make_kwargs)
+                group = _EnvGroup(env_id, num_envs, episode_length, make_kwargs, time_scale)
         except (EOFError, OSError):
             return
         except BaseException:
@@ -327,10 +378,12 @@ class HostVecEnv:
         share_with_host: bool = False,
         make_kwargs: dict[str, Any] | None = None,
         timeout_s: float = DEFAULT_TIMEOUT_S,
+        time_scale: int = 1,
     ):
         self.env_id = env_id
         self.num_envs = num_envs
-        self.episode_length = episode_length
+        self.episode_length = episode_length  # env steps (at the finer control step when time_scale > 1)
+        self.time_scale = time_scale
         self.num_workers = num_workers = min(num_workers, num_envs)
         self.share_with_host = share_with_host = bool(share_with_host or num_workers == 0)
         if share_with_host and num_workers == num_envs:
@@ -358,7 +411,7 @@ class HostVecEnv:
             specs = []
             if share_with_host:
                 k = self._local_slice.stop - self._local_slice.start
-                self._local.append(_EnvGroup(env_id, k, episode_length, make_kwargs))
+                self._local.append(_EnvGroup(env_id, k, episode_length, make_kwargs, time_scale))
                 specs.append(self._local[0].spec())
             for index in range(num_workers):
                 status, payload = self._recv(index, STARTUP_TIMEOUT_S, pickled=True)
@@ -386,7 +439,7 @@ class HostVecEnv:
         poller.register(conn.fileno(), select.POLLIN)
         self._pollers.append(poller)
         try:
-            conn.send((self.env_id, num_envs, self.episode_length, make_kwargs, list(sys.path)))
+            conn.send((self.env_id, num_envs, self.episode_length, make_kwargs, self.time_scale, list(sys.path)))
         except (OSError, ValueError) as error:
             raise HostEnvError(self._dead_worker_message(len(self._procs) - 1)) from error
 

@@ -54,7 +54,9 @@ def make_host_vec_env(name: str, backend: str, num_envs: int, episode_length: in
     return make_gym_vec_env(ids[name], num_envs, episode_length, name=name, backend=backend, **kwargs)
 
 
-def _check_env_id(env_id: object) -> None:
+def _check_env_id(env_id: object) -> str | None:
+    """Raises ValueError unless ``env_id`` is a registered Gymnasium id whose simulator imports; returns that
+    simulator ("pybullet", "mujoco") or None for any other env."""
     if not isinstance(env_id, str):
         raise ValueError(f"env.env_id={env_id!r} must be a registered Gymnasium id (a str)")
     try:
@@ -72,6 +74,8 @@ def _check_env_id(env_id: object) -> None:
             import mujoco  # noqa: F401
         except ImportError as error:
             raise ValueError(f"env.env_id={env_id!r} needs gymnasium[mujoco], which does not import: {error}") from None
+        return "mujoco"
+    return "pybullet" if "pybullet" in str(spec.entry_point) else None
 
 
 def make_gym_vec_env(
@@ -85,22 +89,31 @@ def make_gym_vec_env(
     share_with_host: bool = False,
     make_kwargs: dict[str, Any] | None = None,
     timeout_s: float = DEFAULT_TIMEOUT_S,
+    time_scale: int = 1,
 ) -> VecEnv:
     """A VecEnv over any registered Gymnasium id with 1-D Box observation and action spaces.
+
+    time_scale: k >= 1 makes a PyBullet or MuJoCo env's control step k times shorter and divides its rewards by k
+    (host_env.finer_physics; envs.make says what it keeps). episode_length counts the finer env steps.
 
     num_workers: None -> default_workers(num_envs); 0 -> every env in this process; k >= 1 -> k worker
     processes (at most num_envs), plus a share in this process if share_with_host.
     make_kwargs: extra gym.make arguments (picklable). timeout_s: longest wait for a worker's reply.
     name/backend: what the VecEnv reports (default: env_id, "gymnasium").
     """
-    _check_env_id(env_id)
+    simulator = _check_env_id(env_id)
     num_envs = positive_int("num_envs", num_envs)
     episode_length = positive_int("episode_length", episode_length)
+    time_scale = positive_int("time_scale", time_scale)
+    if time_scale > 1 and simulator not in HOST_BACKENDS:
+        raise ValueError(f"env.time_scale={time_scale}: {env_id} is neither a PyBullet nor a MuJoCo env, so its "
+                         "control step cannot be split (use env.time_scale=1)")
     if num_workers is None:
         num_workers, share_with_host = default_workers(num_envs)
     if isinstance(num_workers, bool) or not isinstance(num_workers, numbers.Integral) or num_workers < 0:
         raise ValueError(f"env.num_workers={num_workers!r} must be None or an integer >= 0")
-    host = HostVecEnv(env_id, num_envs, episode_length, int(num_workers), share_with_host, make_kwargs, timeout_s)
+    host = HostVecEnv(env_id, num_envs, episode_length, int(num_workers), share_with_host, make_kwargs, timeout_s,
+                      time_scale)
     return _vec_env(host, name or env_id, backend)
 
 
@@ -164,6 +177,7 @@ def _vec_env(host: HostVecEnv, name: str, backend: str) -> VecEnv:
         action_size=a,
         episode_length=host.episode_length,
         dt=host.dt,
+        time_scale=host.time_scale,
         reset=reset,
         step=step,
         raw_step=host.raw_step,
