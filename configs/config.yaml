@@ -20,6 +20,14 @@ eval:
   interval: 30000       # environment steps between evaluations (the paper: 3e4)
   episodes: 5           # mean-action episodes per evaluation, on their own environments
 
+# What env.time_scale=k keeps in simulated seconds (susacer_jax/time_scale.py; k = 1 changes nothing). The discount
+# always becomes gamma^(1/k). Each option true scales its settings by k, false leaves them as written.
+keep_in_seconds:
+  budget: true          # total_timesteps, eval.interval, algo.learning_starts, algo.buffer_size x k
+  schedule: true        # the sustain schedule: algo.e0 (when > 1) and algo.te x k
+  horizon: true         # algo.n (SusACER), algo.hold_limit (SusSAC), algo.horizon (PPO) x k
+  updates: true         # algo.updates_per_step / k (PPO: algo.minibatch_size x k): updates per simulated second
+
 hydra:
   run:
     dir: ${susacer_run_dir:${resume},runs/${env.name}-${algo.name}/${now:%Y-%m-%d_%H-%M-%S}}

@@ -48,7 +48,7 @@ from susacer_jax.run import loop
 from susacer_jax.run.evaluation import make_evaluator
 from susacer_jax.run.logger import format_duration
 from susacer_jax.run.loop import run_keys, run_program, train
-from susacer_jax.run.plan import RunPlan, build_agent, plan_run
+from susacer_jax.run.plan import RunPlan, build_agent, make_env, plan_run
 
 # Config nodes that configure the sweep itself, not a run: ignored when grouping points into programs.
 SWEEP_NODES = ("sweep", "hydra")
@@ -75,7 +75,7 @@ class Program:
     index: int
     points: tuple[int, ...]
     plan: RunPlan  # the first point's plan (static parts are equal across the program)
-    env: tuple[str, str | None, int, int]  # (name, backend, num_envs, episode_length)
+    config: DictConfig  # the first point's config: its env (make_env) and everything the points share
     eval_episodes: int
 
 
@@ -149,7 +149,7 @@ def plan_sweep(cfgs: Sequence[DictConfig], overrides: Sequence[Sequence[str]] | 
             raise ConfigError(f"{error} [{where(index)}]") from None
     for index, cfg in enumerate(cfgs):
         try:  # env.name / env.backend / sizes; builds (does not compile) the env, cached for the run
-            envs.make(cfg.env.name, cfg.env.backend, cfg.num_envs, cfg.env.episode_length)
+            make_env(cfg, cfg.num_envs)
         except ValueError as error:  # one line naming env.<field>
             raise ConfigError(f"{error} [{where(index)}]") from None
     flats = [flat_config(cfg) for cfg in cfgs]
@@ -164,7 +164,7 @@ def plan_sweep(cfgs: Sequence[DictConfig], overrides: Sequence[Sequence[str]] | 
                 index=number,
                 points=tuple(points),
                 plan=plans[points[0]],
-                env=(first.env.name, first.env.backend, first.num_envs, first.env.episode_length),
+                config=first,
                 eval_episodes=first.eval.episodes,
             )
         )
@@ -289,7 +289,7 @@ def run_sweep(
         _write_summary(summary_dir, [r for r in rows if r is not None], time.perf_counter() - start)
 
     for program in programs:
-        backend = envs.make(*program.env).backend  # built (cached) by plan_sweep
+        backend = make_env(program.config, program.config.num_envs).backend  # built (cached) by plan_sweep
         if backend not in envs.BRAX_BACKENDS:
             log(f"sweep program {program.index}: backend {backend} steps on the host and cannot be "
                 f"vectorised; its {len(program.points)} points run one at a time")
@@ -330,9 +330,8 @@ class _ProgramRunner:
     def __init__(self, program: Program, max_parallel: int | None):
         self.program = program
         self.plan = plan = program.plan
-        name, backend, num_envs, episode_length = program.env
-        self.train_env = envs.make(name, backend, num_envs, episode_length)
-        eval_env = envs.make(name, backend, program.eval_episodes, episode_length)
+        self.train_env = make_env(program.config, program.config.num_envs)
+        eval_env = make_env(program.config, program.eval_episodes)
         agent = build_agent(plan, self.train_env)
         evaluate_one = make_evaluator(eval_env, agent.mean_action)
 

@@ -17,14 +17,18 @@ from susacer_jax import metrics as metrics_lib
 from susacer_jax.files import csv_text, write_atomic
 
 # No wall-clock column: two runs with the same seed write identical files (wall time goes to metrics.csv).
-EVALUATION_COLUMNS = ("step", "return_mean", "return_std", "episode_length_mean", "return_min", "return_max")
+# seconds: simulated time, step * the env's control step (env steps and seconds differ at env.time_scale > 1).
+EVALUATION_COLUMNS = ("step", "seconds", "return_mean", "return_std", "episode_length_mean", "return_min",
+                      "return_max")
 
 
 class RunFolder:
     """The files of one run: config.yaml, evaluations.csv, metrics.csv, summary.json, each written atomically."""
 
-    def __init__(self, path: str | os.PathLike, resolved_config: dict):
+    def __init__(self, path: str | os.PathLike, resolved_config: dict, dt: float):
+        """dt: simulated seconds per env step (VecEnv.dt), for the ``seconds`` column."""
         self.path = Path(path)
+        self.dt = float(dt)
         self.path.mkdir(parents=True, exist_ok=True)
         self.evaluations: list[dict] = []
         self.metrics: list[dict] = []
@@ -32,7 +36,9 @@ class RunFolder:
 
     def restore(self, evaluations: list[dict], metrics: list[dict]) -> None:
         """Set the rows back to those of a checkpoint (a resumed run) and rewrite both CSV files."""
-        self.evaluations, self.metrics = list(evaluations), []
+        # Rows of a run checkpointed before the seconds column existed get it from their step.
+        self.evaluations = [{"seconds": self._seconds(row["step"]), **row} for row in evaluations]
+        self.metrics = []
         write_atomic(self.path / "evaluations.csv", csv_text(_columns(self.evaluations), self.evaluations))
         for row in metrics:
             self._write_metrics(row)
@@ -44,6 +50,7 @@ class RunFolder:
         returns = np.asarray(returns, np.float64)
         row = {
             "step": int(step),
+            "seconds": self._seconds(step),
             "return_mean": float(returns.mean()),
             "return_std": float(returns.std()),
             "episode_length_mean": float(np.mean(lengths)),
@@ -54,6 +61,9 @@ class RunFolder:
         self.evaluations.append(row)
         write_atomic(self.path / "evaluations.csv", csv_text(_columns(self.evaluations), self.evaluations))
         return row
+
+    def _seconds(self, step: int) -> float:
+        return round(int(step) * self.dt, 3)  # to the millisecond: dt is a float32 number of seconds
 
     def add_metrics(self, step: int, metrics: dict[str, float], **timing: float) -> dict:
         """Record one chunk's training metrics (the dict the agent's ``train_chunk`` returns); rewrite metrics.csv."""

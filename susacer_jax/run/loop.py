@@ -23,7 +23,7 @@ from susacer_jax.run import checkpoint
 from susacer_jax.run.evaluation import make_evaluator
 from susacer_jax.run.folder import RunFolder, resolved_config
 from susacer_jax.run.logger import RunLogger, format_duration
-from susacer_jax.run.plan import RunPlan, build_agent, plan_run
+from susacer_jax.run.plan import RunPlan, build_agent, make_env, plan_run
 from susacer_jax.run.provenance import provenance
 
 
@@ -57,10 +57,9 @@ class Program:
 
 def single_program(cfg: DictConfig, plan: RunPlan) -> Program:
     """The program of one run: its agent's init, chunk and evaluator, compiled ahead of time, unbatched."""
-    env_cfg = cfg.env
     # spread: with several CPU devices (the CLI makes one per core) the physics is split over them (envs/sharding.py).
-    train_env = envs.make(env_cfg.name, env_cfg.backend, cfg.num_envs, env_cfg.episode_length, spread=True)
-    eval_env = envs.make(env_cfg.name, env_cfg.backend, cfg.eval.episodes, env_cfg.episode_length, spread=True)
+    train_env = make_env(cfg, cfg.num_envs, spread=True)
+    eval_env = make_env(cfg, cfg.eval.episodes, spread=True)
     agent = build_agent(plan, train_env)
     init_key, eval_key = run_keys(cfg.seed)
 
@@ -99,6 +98,8 @@ def single_program(cfg: DictConfig, plan: RunPlan) -> Program:
 
     replay_ratio = plan.algo.updates_per_cycle / (plan.algo.vector_steps_per_cycle * train_env.num_envs)
     split_note = f" split over {train_env.devices} cpu devices" if train_env.devices > 1 else ""
+    if train_env.time_scale > 1:
+        split_note += f" | control step {1000 * train_env.dt:.4g} ms (env.time_scale={train_env.time_scale})"
     start_line = (
         f"susacer_jax | devices {jax.devices()} | env {train_env.name} ({train_env.backend}, obs "
         f"{train_env.obs_size}, act {train_env.action_size}) | algo {cfg.algo.name} | num_envs {train_env.num_envs}"
@@ -152,8 +153,8 @@ def run_program(program: Program, cfgs: Sequence[DictConfig], run_dirs: Sequence
     cfg = cfgs[0]  # the settings all points share (everything but their swept numbers)
     ckpt_settings = checkpoint.settings(cfg)
     single = len(cfgs) == 1
-    folders = [RunFolder(d, resolved_config(c, program.train_env.backend)) for c, d in zip(cfgs, run_dirs,
-                                                                                          strict=True)]
+    folders = [RunFolder(d, resolved_config(c, program.train_env.backend), program.train_env.dt)
+               for c, d in zip(cfgs, run_dirs, strict=True)]
     restored = _restored(cfgs, folders, log)
     loop = {"chunk": 0, "train_s": 0.0, "eval_s": 0.0, "wall_s": 0.0}
     if restored is not None:

@@ -10,8 +10,9 @@ import math
 from typing import Any
 
 import envs
+from susacer_jax import time_scale
 from susacer_jax.algos import lookup
-from susacer_jax.config import number, value_at
+from susacer_jax.config import ConfigError, number, value_at
 
 
 @dataclasses.dataclass(frozen=True)
@@ -28,7 +29,16 @@ class RunPlan:
 
 
 def plan_run(cfg: Any) -> RunPlan:
-    """Check the config and derive the run's static config, swept numbers and step counts."""
+    """Check the config and derive the run's static config, swept numbers and step counts, from the config as
+    ``env.time_scale`` scales it (``susacer_jax.time_scale.scaled_config``)."""
+    scaled = time_scale.scaled_config(cfg)
+    try:
+        return _plan(scaled)
+    except ConfigError as error:
+        raise time_scale.explain(error, cfg) from None
+
+
+def _plan(cfg: Any) -> RunPlan:
     algorithm = lookup(value_at(cfg, "algo.name"))
     num_envs = number(cfg, "num_envs", integer=True, low=1)
     total_timesteps = number(cfg, "total_timesteps", integer=True, low=1)
@@ -49,6 +59,14 @@ def plan_run(cfg: Any) -> RunPlan:
         num_chunks=num_chunks,
         env_steps=num_chunks * steps_per_chunk,
     )
+
+
+def make_env(cfg: Any, num_envs: int, spread: bool = False) -> envs.VecEnv:
+    """The env of a run's config (``env.*``), ``num_envs`` copies: training takes ``num_envs``, evaluation
+    ``eval.episodes``. ``spread``: split a Brax env's physics over this process's CPU devices (envs.make)."""
+    env = cfg.env
+    return envs.make(env.name, env.backend, num_envs, env.episode_length, spread=spread,
+                     time_scale=time_scale.time_scale_of(cfg))
 
 
 def build_agent(plan: RunPlan, env: envs.VecEnv):

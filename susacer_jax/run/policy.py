@@ -10,14 +10,13 @@ import jax
 import numpy as np
 from omegaconf import OmegaConf
 
-import envs
 from susacer_jax.config import ConfigError
 from susacer_jax.files import write_atomic
 from susacer_jax.run import checkpoint
 from susacer_jax.run.checkpoint import CheckpointError
 from susacer_jax.run.evaluation import make_evaluator
 from susacer_jax.run.loop import evaluation_key, run_keys
-from susacer_jax.run.plan import build_agent, plan_run
+from susacer_jax.run.plan import build_agent, make_env, plan_run
 
 
 class Policy(NamedTuple):
@@ -42,7 +41,7 @@ def load_policy(run_dir: Path, step: int | None = None, backend: str | None = No
     ckpt = checkpoint.latest_valid(run_dir, log, step=step)
     if ckpt is None:
         raise CheckpointError(f"{run_dir} has no valid checkpoint (was it run with checkpoint.every=0?)")
-    env = envs.make(cfg.env.name, cfg.env.backend, num_envs, cfg.env.episode_length)
+    env = make_env(cfg, num_envs)
     agent = build_agent(plan, env)
     like = jax.eval_shape(agent.init, jax.random.PRNGKey(0), plan.hyper).actor_params
     return Policy(cfg, ckpt, env, agent, checkpoint.restore_actor(ckpt, like))

@@ -18,12 +18,12 @@ from susacer_jax.run.policy import load_policy
 
 def episode_states(policy, seed: int) -> tuple[list, float]:
     """(pipeline states [length + 1], undiscounted return) of one mean-action episode on the bare Brax env."""
-    brax_env = load_brax_env(policy.cfg.env.name, policy.env.backend)
+    brax_env = load_brax_env(policy.cfg.env.name, policy.env.backend, policy.env.time_scale)
     reset, step = jax.jit(brax_env.reset), jax.jit(brax_env.step)
     act = jax.jit(lambda params, obs: jnp.clip(policy.agent.mean_action(params, obs), -1.0, 1.0))
     state = reset(jax.random.PRNGKey(seed))
     states, episode_return = [state.pipeline_state], 0.0
-    for _ in range(policy.cfg.env.episode_length):
+    for _ in range(policy.env.episode_length):
         state = step(state, act(policy.actor_params, state.obs))
         states.append(state.pipeline_state)
         episode_return += float(state.reward)
@@ -45,7 +45,7 @@ def render_run(run_dir: str | Path, out: str | Path | None = None, step: int | N
     policy = load_policy(run_dir, step, backend, num_envs=1, log=log)
     seed = policy.cfg.seed if seed is None else seed
     states, episode_return = episode_states(policy, seed)
-    sys_ = load_brax_env(policy.cfg.env.name, policy.env.backend).sys
+    sys_ = load_brax_env(policy.cfg.env.name, policy.env.backend, policy.env.time_scale).sys
     import_brax()  # brax.io.html imports brax; quietly first (envs/brax_env.py)
     from brax.io import html
 
