@@ -43,6 +43,7 @@ import yaml
 
 from susacer_jax.config import ConfigError
 from susacer_jax.run import checkpoint
+from susacer_jax.time_scale import kept_in_seconds, time_scale_of
 
 REPO = Path(__file__).resolve().parents[1]
 CAMPAIGN_DIR = REPO / "configs" / "campaign"
@@ -63,10 +64,18 @@ class Point:
     overrides: tuple[str, ...]  # the campaign's and its grid's overrides
     run_dir: Path
     eval_interval: int
+    # Env steps per budget step: env.time_scale=k with keep_in_seconds.budget counts a budget in control steps of
+    # the env's own step, k env steps each (susacer_jax/time_scale.py).
+    steps_per_budget: int = 1
 
     @property
     def name(self) -> str:
         return f"{self.run_dir.parent.name}/{self.run_dir.name}"
+
+    @property
+    def env_steps(self) -> int:
+        """The env steps its run ends at."""
+        return self.budget * self.steps_per_budget
 
 
 @dataclasses.dataclass(frozen=True)
@@ -204,12 +213,13 @@ def _grid_points(grid: Any, field: str, common: tuple[str, ...], root: Path, com
             if budget < interval:
                 raise ConfigError(f"{field}.budget={budget} is below one evaluation interval "
                                   f"(eval.interval={interval})")
-            folders[algo] = (f"{cfg.env.name}-{algo}" + (f"-{tag}" if tag else ""), interval)
+            scale = time_scale_of(cfg) if kept_in_seconds(cfg)["budget"] else 1
+            folders[algo] = (f"{cfg.env.name}-{algo}" + (f"-{tag}" if tag else ""), interval, scale)
         # Seed by seed, the algorithms side by side: the first finished runs already compare them.
         for seed in lists["seeds"]:
-            for algo, (folder, interval) in folders.items():
+            for algo, (folder, interval, scale) in folders.items():
                 points.append(Point(experiment, algo, seed, budget, overrides, root / folder / f"seed{seed}",
-                                    interval))
+                                    interval, scale))
     return points
 
 
@@ -306,7 +316,7 @@ def _rate(run_dir: Path) -> float | None:
 
 
 def job_done(job: Job, state: PointState) -> bool:
-    return state.finished and state.step >= job.target
+    return state.finished and state.step >= job.target * job.point.steps_per_budget
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -362,7 +372,7 @@ def run_job(job: Job, cores: Sequence[int], campaign: Campaign, deadline: float 
                 process.kill()
             (point.run_dir / RUNNING).unlink(missing_ok=True)
     after = point_state(point)
-    if code == 0 and job_done(job, after) and after.step >= point.budget and not campaign.keep_checkpoints:
+    if code == 0 and job_done(job, after) and after.step >= point.env_steps and not campaign.keep_checkpoints:
         import shutil
 
         shutil.rmtree(checkpoint.checkpoint_root(point.run_dir), ignore_errors=True)
@@ -435,13 +445,13 @@ def status_rows(campaign: Campaign) -> list[dict]:
         state = point_state(point)
         if state.running:
             word = f"running, at step {state.step}"
-        elif state.finished and state.step >= point.budget:
+        elif state.finished and state.step >= point.env_steps:
             word = "done"
         elif state.step > 0:
             word = f"partial at step {state.step}"
         else:
             word = "not started"
-        rows.append({"point": point.name, "state": word, "step": state.step, "budget": point.budget,
+        rows.append({"point": point.name, "state": word, "step": state.step, "budget": point.env_steps,
                      "steps_per_s": state.steps_per_s})
     return rows
 

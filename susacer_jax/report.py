@@ -45,6 +45,7 @@ import yaml
 
 from susacer_jax import metrics, statistics
 from susacer_jax.files import csv_text, write_atomic
+from susacer_jax.time_scale import time_scale_of
 
 EVALUATIONS = "evaluations.csv"
 REQUIRED_COLUMNS = ("step", "return_mean")
@@ -62,6 +63,7 @@ TABLE_COLUMNS = (
     "algo",
     "e0",
     "te",
+    "time_scale",
     "runs",
     "steps",
     "final_mean",
@@ -118,7 +120,8 @@ def _get(config: dict, dotted: str, default=None):
 
 @dataclass(frozen=True, eq=False)
 class Run:
-    """One training run read from its folder. ``steps`` [T] int64 env steps, ``returns`` [T] float64."""
+    """One training run read from its folder. ``steps`` [T] int64 steps of the env's own control step (env steps
+    over ``env.time_scale``: simulated time, one clock for runs at every time scale), ``returns`` [T] float64."""
 
     path: Path
     config: dict
@@ -150,6 +153,10 @@ class Run:
     @property
     def seed(self):
         return _get(self.config, "seed")
+
+    @property
+    def time_scale(self) -> int:
+        return time_scale_of(self.config)
 
     @property
     def total_timesteps(self) -> int | None:
@@ -209,6 +216,12 @@ def load_run(path) -> Run:
         folder = folder.parent
     config = _read_config(folder)
     steps, returns = _read_evaluations(folder / EVALUATIONS)
+    try:
+        k = time_scale_of(config)
+    except ValueError as error:
+        raise ReportError(f"{folder}: {error}") from None
+    if k > 1:  # counted at the env's own control step, the clock budgets and intervals use (time_scale.py)
+        steps = np.rint(steps / k).astype(np.int64)
     summary_path = folder / "summary.json"
     try:
         summary = json.loads(summary_path.read_text()) if summary_path.is_file() else None
@@ -242,8 +255,9 @@ class GroupKey(NamedTuple):
     env: str
     backend: str
     algo: str
-    e0: int | float | None
+    e0: int | float | None  # as configured (at env.time_scale = k the run held k times as many env steps)
     te: int | float | None
+    time_scale: int = 1
 
 
 def _key_order(key: GroupKey):
@@ -251,14 +265,14 @@ def _key_order(key: GroupKey):
     unset = -math.inf
     e0 = key.e0 if isinstance(key.e0, int | float) else unset
     te = key.te if isinstance(key.te, int | float) else unset
-    return (key.env, key.backend, algo_rank, key.algo, e0, te)
+    return (key.env, key.backend, algo_rank, key.algo, e0, te, key.time_scale)
 
 
 def group_runs(runs: Iterable[Run]) -> dict[GroupKey, list[Run]]:
-    """Runs grouped by (env, backend, algo, E0, T_E), in table order (algos in the paper's order)."""
+    """Runs grouped by (env, backend, algo, E0, T_E, time scale), in table order (algos in the paper's order)."""
     groups: dict[GroupKey, list[Run]] = {}
     for run in runs:
-        groups.setdefault(GroupKey(run.env, run.backend, run.algo, run.e0, run.te), []).append(run)
+        groups.setdefault(GroupKey(run.env, run.backend, run.algo, run.e0, run.te, run.time_scale), []).append(run)
     return {key: groups[key] for key in sorted(groups, key=_key_order)}
 
 
@@ -321,9 +335,10 @@ class GroupStats:
 
     @property
     def label(self) -> str:
+        scale = f" k={self.key.time_scale}" if self.key.time_scale > 1 else ""
         if self.key.e0 is None and self.key.te is None:
-            return self.key.algo
-        return f"{self.key.algo} E0={self.key.e0} T_E={self.key.te}"
+            return self.key.algo + scale
+        return f"{self.key.algo} E0={self.key.e0} T_E={self.key.te}{scale}"
 
 
 def _coarser_than(run: Run, interval: int | None) -> bool:
@@ -380,7 +395,8 @@ def group_stats(key: GroupKey, runs: Sequence[Run], interval: int | None = None,
     if any(len(s[s <= steps[-1]]) != len(steps) for s, _ in curves):
         notes.append(f"on the {len(steps)} evaluation steps common to all runs")
     # The paper's numbers stand beside runs of the paper's own envs only (PyBullet), and always with their budget.
-    paper, paper_note = paper_result(key) if key.backend == PAPER_BACKEND else (None, None)
+    paper_setting = key.backend == PAPER_BACKEND and key.time_scale == 1  # the paper ran the envs' own step only
+    paper, paper_note = paper_result(key) if paper_setting else (None, None)
     if paper_note:
         notes.append(paper_note)
     if paper is not None and steps[-1] != metrics.PAPER_TOTAL_TIMESTEPS and budget is None:
@@ -456,12 +472,14 @@ def _cells(cells) -> str:
 
 def results_table(rows: list[dict]) -> list[str]:
     """Markdown lines: our numbers, one row per group (no paper numbers: they are at another budget)."""
-    head = ["env", "backend", "algo", "E0", "T_E", "seeds", "steps", "final, mean ± std", "final, IQM [95% CI]",
-            "AULC, mean ± std", "AULC, IQM [95% CI]", "note"]
+    scaled = any(r["time_scale"] > 1 for r in rows)  # a column for k only where some run has k > 1
+    head = ["env", "backend", "algo", "E0", "T_E", *(["k"] if scaled else []), "seeds", "steps",
+            "final, mean ± std", "final, IQM [95% CI]", "AULC, mean ± std", "AULC, IQM [95% CI]", "note"]
     lines = [_cells(head), "|" + "|".join("---" for _ in head) + "|"]
     for r in rows:
         lines.append(_cells([
-            r["env"], r["backend"], r["algo"], r["e0"], r["te"], r["seeds"], r["steps"],
+            r["env"], r["backend"], r["algo"], r["e0"], r["te"], *([r["time_scale"]] if scaled else []), r["seeds"],
+            r["steps"],
             _pm(r["final_mean"], r["final_std"]),
             _interval_text(r["final_iqm"], r["final_iqm_low"], r["final_iqm_high"]),
             _pm(r["aulc_mean"], r["aulc_std"]),
@@ -525,7 +543,8 @@ def plot_env(env: str, stats: Sequence[GroupStats], path: Path, title: str | Non
         if s.paper is not None:
             ax.axhline(s.paper.final_mean, color=line.get_color(), linestyle="--", linewidth=1,
                        label=f"{s.label}: paper final at {metrics.PAPER_TOTAL_TIMESTEPS:.0e} steps")
-    ax.set_xlabel("environment steps")
+    scaled = any(s.key.time_scale > 1 for s in stats)
+    ax.set_xlabel("steps of the env's own control step (simulated time / its dt)" if scaled else "environment steps")
     ax.set_ylabel("evaluation return (mean over episodes)")
     ax.set_title(title or f"{env} ({', '.join(backends)}): mean over runs, 95% bootstrap interval")
     ax.grid(alpha=0.3)
@@ -554,8 +573,8 @@ def write_report(runs: Sequence[Run], out_dir, interval: int | None = None) -> d
 
 # --- budgets: campaigns and the results page
 
-IMPROVEMENT_COLUMNS = ("env", "backend", "budget", "algo", "baseline", "runs", "baseline_runs", "final_poi",
-                       "final_poi_low", "final_poi_high", "aulc_poi", "aulc_poi_low", "aulc_poi_high")
+IMPROVEMENT_COLUMNS = ("env", "backend", "time_scale", "budget", "algo", "baseline", "runs", "baseline_runs",
+                       "final_poi", "final_poi_low", "final_poi_high", "aulc_poi", "aulc_poi_low", "aulc_poi_high")
 IMPROVEMENT_PAIRS = (("susacer", "acer"), ("sussac", "sac"))  # an algorithm with sustain against its plain one
 
 
@@ -575,15 +594,15 @@ def campaign_budgets(path: Path) -> list[int] | None:
 def improvements(stats: Sequence[GroupStats], budget: int) -> list[dict]:
     """Per env, the probability that a run with sustain beats a run of its plain algorithm (final result and
     AULC), with percentile-bootstrap 95% intervals (each algorithm's runs resampled on their own)."""
-    by_key = {(s.key.env, s.key.backend, s.key.algo): s for s in stats}
+    by_key = {(s.key.env, s.key.backend, s.key.time_scale, s.key.algo): s for s in stats}
     rows = []
-    for (env, backend, algo), ours in by_key.items():
+    for (env, backend, k, algo), ours in by_key.items():
         for sustained, plain in IMPROVEMENT_PAIRS:
-            theirs = by_key.get((env, backend, plain))
+            theirs = by_key.get((env, backend, k, plain))
             if algo != sustained or theirs is None:
                 continue
-            row = {"env": env, "backend": backend, "budget": budget, "algo": algo, "baseline": plain,
-                   "runs": len(ours.runs), "baseline_runs": len(theirs.runs)}
+            row = {"env": env, "backend": backend, "time_scale": k, "budget": budget, "algo": algo,
+                   "baseline": plain, "runs": len(ours.runs), "baseline_runs": len(theirs.runs)}
             for name, x, y in (("final", ours.finals, theirs.finals), ("aulc", ours.aulcs, theirs.aulcs)):
                 low, high = statistics.improvement_interval(x, y)
                 row |= {f"{name}_poi": float(statistics.probability_of_improvement(x, y)),
@@ -596,7 +615,8 @@ def improvement_table(rows: list[dict]) -> list[str]:
     head = ["env", "budget", "P(algo beats baseline)", "runs", "final result [95% CI]", "AULC [95% CI]"]
     lines = [_cells(head), "|" + "|".join("---" for _ in head) + "|"]
     for r in rows:
-        lines.append(_cells([r["env"], r["budget"], f"{r['algo']} over {r['baseline']}",
+        scale = f" (k={r['time_scale']})" if r["time_scale"] > 1 else ""
+        lines.append(_cells([r["env"] + scale, r["budget"], f"{r['algo']} over {r['baseline']}",
                              f"{r['runs']} vs {r['baseline_runs']}", _poi_text(r, "final"), _poi_text(r, "aulc")]))
     return lines
 
@@ -658,6 +678,19 @@ def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *,
         if poi:
             body += ["Probability of improvement (a run of the first algorithm beats a run of the second):", "",
                      *improvement_table(poi), ""]
+        scale_rows = time_scale_rows(stats)
+        if scale_rows:
+            body += ["Return against the control step's fineness k, at the same simulated time (a budget counts "
+                     "steps of the env's own control step; at k the runs took k times as many env steps, each "
+                     "earning 1/k of its reward, so returns compare across k):", "", *time_scale_table(scale_rows),
+                     ""]
+            for env in dict.fromkeys(r["env"] for r in scale_rows):
+                name = _png_name("time_scale", env, budget)
+                title = f"{env}: final return against k at {budget:,} steps of the env's own control step"
+                chosen = [s for s in stats if s.key.env == env]
+                written[name] = plot_time_scale(env, chosen, figures / name, title)
+                link = name if page is None else f"results/{name}"
+                body += [f"![{env}: return against k at {budget} steps]({link})", ""]
         paper = paper_table(budget_rows)
         if paper:
             body += ["The paper's numbers for the same settings, at the paper's budget (3e6 steps, not "
@@ -683,6 +716,68 @@ def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *,
     if page is not None:
         written[str(page)] = write_atomic(Path(page), text)
     return written
+
+
+# --- time scales (env.time_scale): the same task at k times finer control
+
+
+def _by_setting(stats: Sequence[GroupStats]) -> list[list[GroupStats]]:
+    """The groups of each setting (a group key but its time scale), each list ordered by k."""
+    settings: dict[GroupKey, list[GroupStats]] = {}
+    for s in stats:
+        settings.setdefault(s.key._replace(time_scale=1), []).append(s)
+    return [sorted(members, key=lambda m: m.key.time_scale) for members in settings.values()]
+
+
+def time_scale_rows(stats: Sequence[GroupStats]) -> list[dict]:
+    """Table rows (``_table_row``) of the settings with runs at two or more k: ordered by setting, then k."""
+    return [_table_row(m) for members in _by_setting(stats) if len(members) > 1 for m in members]
+
+
+def time_scale_table(rows: list[dict]) -> list[str]:
+    head = ["env", "backend", "algo", "k", "seeds", "final, mean ± std", "final, IQM [95% CI]", "AULC, mean ± std",
+            "AULC, IQM [95% CI]"]
+    lines = [_cells(head), "|" + "|".join("---" for _ in head) + "|"]
+    for r in rows:
+        setting = r["algo"] + (f" E0={r['e0']} T_E={r['te']}" if r["e0"] is not None else "")
+        lines.append(_cells([r["env"], r["backend"], setting, r["time_scale"], r["seeds"],
+                             _pm(r["final_mean"], r["final_std"]),
+                             _interval_text(r["final_iqm"], r["final_iqm_low"], r["final_iqm_high"]),
+                             _pm(r["aulc_mean"], r["aulc_std"]),
+                             _interval_text(r["aulc_iqm"], r["aulc_iqm_low"], r["aulc_iqm_high"])]))
+    return lines
+
+
+def plot_time_scale(env: str, stats: Sequence[GroupStats], path: Path, title: str) -> Path:
+    """Final return against k (log axis), one line per setting: the mean over runs with the bootstrap 95%
+    interval of the mean as error bars."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(7, 4.5), dpi=100)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    for members in _by_setting(stats):
+        ks = np.array([m.key.time_scale for m in members])
+        means = np.array([m.finals.mean() for m in members])
+        bands = [statistics.mean_interval_band(m.finals[:, None]) for m in members]
+        low = np.array([b[0][0] for b in bands])
+        high = np.array([b[1][0] for b in bands])
+        label = members[0].label.rsplit(" k=", 1)[0] + f" (n={min(len(m.runs) for m in members)} per k)"
+        ax.errorbar(ks, means, yerr=[np.maximum(means - low, 0), np.maximum(high - means, 0)], marker="o",
+                    capsize=4, label=label)
+    ax.set_xscale("log")
+    ax.set_xticks(sorted({s.key.time_scale for s in stats}))
+    ax.set_xticklabels([str(k) for k in sorted({s.key.time_scale for s in stats})])
+    ax.set_xlabel("k: control k times finer than the env's own step")
+    ax.set_ylabel("final evaluation return (env's units)")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize="small", loc="best")
+    fig.tight_layout()
+    png = io.BytesIO()
+    fig.savefig(png, format="png")
+    return write_atomic(path, png.getvalue())
 
 
 # --- ablation (E0 x T_E)

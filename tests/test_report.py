@@ -30,14 +30,17 @@ def make_run(
     e0=None,
     te=None,
     finished=True,
+    time_scale=None,
 ):
-    """Write a run folder as the trainer does. ``e0`` / ``te`` are written verbatim into the YAML."""
+    """Write a run folder as the trainer does. ``e0`` / ``te`` are written verbatim into the YAML. ``steps`` are
+    env steps (at ``time_scale`` k, k times the steps of the env's own control step)."""
     folder = Path(folder)
     folder.mkdir(parents=True)
     algo_lines = f"  name: {algo}\n" + (f"  e0: {e0}\n" if e0 is not None else "")
     algo_lines += f"  te: {te}\n" if te is not None else ""
+    scale_line = f"  time_scale: {time_scale}\n" if time_scale is not None else ""
     (folder / "config.yaml").write_text(
-        f"env:\n  name: {env}\n  backend: {backend}\nalgo:\n{algo_lines}seed: {seed}\n"
+        f"env:\n  name: {env}\n  backend: {backend}\n{scale_line}algo:\n{algo_lines}seed: {seed}\n"
         f"total_timesteps: {total}\neval:\n  interval: {steps[1] - steps[0] if len(steps) > 1 else 0}\n"
     )
     lines = ["step,return_mean,return_std,episode_length_mean"]
@@ -321,3 +324,33 @@ def test_budget_report_counts_runs_that_reached_each_budget_and_labels_the_paper
     assert "at the paper's budget (3e6 steps, not 100000)" in text and "| 3000000 | 2551 ± 67 |" in text
     assert (page.parent / "results" / "curves_hopper_100000.png").read_bytes().startswith(PNG_MAGIC)
     assert "](results/curves_hopper_300000.png)" in text
+
+
+def test_time_scaled_runs_share_one_clock_and_are_reported_against_k(tmp_path):
+    """Runs at k = 1 and k = 3 of one setting: the k = 3 runs' env steps are three times the k = 1 ones, so they
+    are counted on the env's own control step and reach the same budget; they group apart, the improvement is
+    taken within each k, a table and a figure set the final return against k, and the paper's numbers stand
+    beside the k = 1 PyBullet runs only."""
+    grid = [0, 500, 1000]
+    for k in (1, 3):
+        for algo, shift in (("susacer", 100.0), ("acer", 0.0)):
+            for seed in (0, 1):
+                make_run(tmp_path / f"hopper-{algo}-k{k}" / f"seed{seed}", algo=algo, seed=seed,
+                         steps=[s * k for s in grid], returns=[0.0, 10.0 * k, 20.0 * k + shift + seed], total=1000,
+                         e0=2 if algo == "susacer" else None, te=300000 if algo == "susacer" else None,
+                         time_scale=k)
+    runs = [report.load_run(p) for p in report.find_runs([tmp_path])]
+    assert all(run.steps.tolist() == grid for run in runs) and all(run.finished for run in runs)
+    written = report.write_budget_report(runs, [1000], tmp_path / "out")
+    with open(written["results.csv"]) as f:
+        rows = {(r["algo"], r["time_scale"]): r for r in csv.DictReader(f)}
+    assert float(rows[("susacer", "3")]["final_mean"]) == pytest.approx(60 + 100 + 0.5)
+    assert float(rows[("acer", "1")]["final_mean"]) == pytest.approx(20 + 0.5)
+    assert rows[("acer", "1")]["paper_final_mean"] and not rows[("acer", "3")]["paper_final_mean"]
+    with open(written["improvements.csv"]) as f:
+        poi = {r["time_scale"]: float(r["final_poi"]) for r in csv.DictReader(f)}
+    assert poi == {"1": 1.0, "3": 1.0}  # SusACER's runs beat ACER's at each k (by 100, within k)
+    text = written["results.md"].read_text()
+    assert "Return against the control step's fineness k" in text
+    assert "| hopper | pybullet | susacer E0=2 T_E=300000 | 3 | 0 1 |" in text
+    assert written["time_scale_hopper_1000.png"].read_bytes().startswith(PNG_MAGIC)

@@ -1,0 +1,20 @@
+# @package _global_
+# Brax halfcheetah (the default backend, spring) for the time-scale campaign (configs/campaign/time_scale.yaml): the same
+# run at env.time_scale = 1, 3, 10 (docs/algorithm.md, "Finer control"). 4 envs and 1/4 update per env step (one
+# update per vector step at k = 1), so that at k = 3 and 10 the update cadence of keep_in_seconds.updates stays
+# whole (one update per 3 or 10 vector steps). Budgets and intervals count steps of the env's own control step.
+# algo=susacer takes protocol/fine_halfcheetah_susacer.yaml.
+defaults:
+  - override /env: halfcheetah
+
+num_envs: 4
+total_timesteps: 300000
+eval:
+  interval: 20000
+  episodes: 5
+algo:
+  updates_per_step: 0.25
+
+hydra:
+  run:
+    dir: runs/fine_halfcheetah-${algo.name}/k${env.time_scale}-seed${seed}_${now:%Y-%m-%d_%H-%M-%S}
