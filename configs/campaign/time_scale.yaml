@@ -11,18 +11,21 @@ stop_after: null
 keep_checkpoints: false
 overrides: [eval.episodes=5]
 grids:
-  # 1. Brax hopper (spring), 3e5 steps of its own 8 ms control step (2400 simulated seconds).
-  - {experiments: [fine_hopper], algos: [susacer, acer], seeds: [0, 1, 2], budget: 300000, tag: k1}
-  - {experiments: [fine_hopper], algos: [susacer, acer], seeds: [0, 1, 2], budget: 300000, tag: k3,
-     overrides: [env.time_scale=3]}
-  - {experiments: [fine_hopper], algos: [susacer, acer], seeds: [0, 1, 2], budget: 300000, tag: k10,
-     overrides: [env.time_scale=10]}
-  # 2. Brax halfcheetah (spring), 3e5 steps of its own 50 ms control step.
-  - {experiments: [fine_halfcheetah], algos: [susacer, acer], seeds: [0, 1, 2], budget: 300000, tag: k1}
-  - {experiments: [fine_halfcheetah], algos: [susacer, acer], seeds: [0, 1, 2], budget: 300000, tag: k3,
-     overrides: [env.time_scale=3]}
-  - {experiments: [fine_halfcheetah], algos: [susacer, acer], seeds: [0, 1, 2], budget: 300000, tag: k10,
-     overrides: [env.time_scale=10]}
+  # 1. Brax hopper (spring), 2e5 steps of its own 8 ms control step (1600 simulated seconds); seed 0 at
+  #    every k first, then seeds 1 and 2.
+  - {experiments: [fine_hopper], algos: [susacer, acer], seeds: [0], budget: 200000, tag: k1}
+  - {experiments: [fine_hopper], algos: [susacer, acer], seeds: [0], budget: 200000, tag: k3, overrides: [env.time_scale=3]}
+  - {experiments: [fine_hopper], algos: [susacer, acer], seeds: [0], budget: 200000, tag: k10, overrides: [env.time_scale=10]}
+  - {experiments: [fine_hopper], algos: [susacer, acer], seeds: [1, 2], budget: 200000, tag: k1}
+  - {experiments: [fine_hopper], algos: [susacer, acer], seeds: [1, 2], budget: 200000, tag: k3, overrides: [env.time_scale=3]}
+  - {experiments: [fine_hopper], algos: [susacer, acer], seeds: [1, 2], budget: 200000, tag: k10, overrides: [env.time_scale=10]}
+  # 2. Brax halfcheetah (spring), 2e5 steps of its own 50 ms control step (1e4 simulated seconds).
+  - {experiments: [fine_halfcheetah], algos: [susacer, acer], seeds: [0], budget: 200000, tag: k1}
+  - {experiments: [fine_halfcheetah], algos: [susacer, acer], seeds: [0], budget: 200000, tag: k3, overrides: [env.time_scale=3]}
+  - {experiments: [fine_halfcheetah], algos: [susacer, acer], seeds: [0], budget: 200000, tag: k10, overrides: [env.time_scale=10]}
+  - {experiments: [fine_halfcheetah], algos: [susacer, acer], seeds: [1, 2], budget: 200000, tag: k1}
+  - {experiments: [fine_halfcheetah], algos: [susacer, acer], seeds: [1, 2], budget: 200000, tag: k3, overrides: [env.time_scale=3]}
+  - {experiments: [fine_halfcheetah], algos: [susacer, acer], seeds: [1, 2], budget: 200000, tag: k10, overrides: [env.time_scale=10]}
   # 3. PyBullet Hopper at the paper's settings at k = 10, to 1e5 steps of its own 16.5 ms step (1e6 env steps),
   #    evaluated as paper_reduced evaluates (every 1e4 steps).
   - {experiments: [paper_hopper], algos: [susacer, acer], seeds: [0, 1, 2], budget: 100000, tag: pybullet_k10,

@@ -8,12 +8,13 @@ defaults:
   - override /env: hopper
 
 num_envs: 4
-total_timesteps: 300000
+total_timesteps: 200000
 eval:
   interval: 20000
   episodes: 5
 algo:
   updates_per_step: 0.25
+  buffer_size: 200000   # the whole run (k times as many env steps at env.time_scale = k): no checkpoint of unused rows
 
 hydra:
   run:
