@@ -129,6 +129,7 @@ class Run:
     returns: np.ndarray
     finished: bool
     summary: dict | None = field(default=None, repr=False)
+    dt: float | None = None  # simulated seconds per step of ``steps`` (the env's own control step), if recorded
 
     @property
     def env(self) -> str:
@@ -179,11 +180,13 @@ def _read_config(folder: Path) -> dict:
     raise ReportError(f"{folder}: no config.yaml next to {EVALUATIONS}")
 
 
-def _read_evaluations(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """(steps, return_mean) of an evaluations.csv.
+def _read_evaluations(path: Path) -> tuple[np.ndarray, np.ndarray, float | None]:
+    """(steps, return_mean, simulated seconds per env step) of an evaluations.csv; the last is None where the file
+    has no ``seconds`` column (run folders written before it existed) or no evaluation after step 0.
 
     A resumed run that evaluated a step again (its rows go back in steps): the later rows win.
     """
+    seconds_per_step = None
     with open(path, newline="") as f:
         reader = csv.DictReader(f)
         header = reader.fieldnames or []
@@ -203,10 +206,12 @@ def _read_evaluations(path: Path) -> tuple[np.ndarray, np.ndarray]:
             while rows and rows[-1][0] >= step:
                 rows.pop()
             rows.append((int(step), value))
+            if step > 0 and row.get("seconds") not in (None, ""):
+                seconds_per_step = float(row["seconds"]) / step
     if not rows:
         raise NoEvaluationsError(f"{path}: no evaluations yet")
     steps, returns = zip(*rows, strict=True)
-    return np.asarray(steps, dtype=np.int64), np.asarray(returns, dtype=np.float64)
+    return np.asarray(steps, dtype=np.int64), np.asarray(returns, dtype=np.float64), seconds_per_step
 
 
 def load_run(path) -> Run:
@@ -215,13 +220,14 @@ def load_run(path) -> Run:
     if folder.name == EVALUATIONS:
         folder = folder.parent
     config = _read_config(folder)
-    steps, returns = _read_evaluations(folder / EVALUATIONS)
+    steps, returns, seconds_per_step = _read_evaluations(folder / EVALUATIONS)
     try:
         k = time_scale_of(config)
     except ValueError as error:
         raise ReportError(f"{folder}: {error}") from None
     if k > 1:  # counted at the env's own control step, the clock budgets and intervals use (time_scale.py)
         steps = np.rint(steps / k).astype(np.int64)
+    dt = None if seconds_per_step is None else seconds_per_step * k
     summary_path = folder / "summary.json"
     try:
         summary = json.loads(summary_path.read_text()) if summary_path.is_file() else None
@@ -231,7 +237,7 @@ def load_run(path) -> Run:
     if total is not None and not isinstance(total, int | float):
         raise ReportError(f"{folder}: total_timesteps is not a number: {total!r}")
     finished = summary is not None and (total is None or steps[-1] >= total)
-    return Run(path=folder, config=config, steps=steps, returns=returns, finished=finished, summary=summary)
+    return Run(path=folder, config=config, steps=steps, returns=returns, finished=finished, summary=summary, dt=dt)
 
 
 def find_runs(paths: Iterable) -> list[Path]:
@@ -522,10 +528,20 @@ def _markdown(rows: list[dict], interval: int | None) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot_env(env: str, stats: Sequence[GroupStats], path: Path, title: str | None = None) -> Path:
+def _seconds_per_step(s: GroupStats) -> float:
+    """The simulated seconds per step of a group's clock, from its runs' ``seconds`` column."""
+    dts = {run.dt for run in s.runs}
+    if None in dts:
+        missing = next(run for run in s.runs if run.dt is None)
+        raise ReportError(f"{missing.path}: evaluations.csv has no seconds column; draw it with --x steps")
+    return float(np.mean(list(dts)))
+
+
+def plot_env(env: str, stats: Sequence[GroupStats], path: Path, title: str | None = None, x: str = "steps") -> Path:
     """Learning curves of one env: the mean over runs per group with the bootstrap 95% interval of the mean as
     a band; the paper's final results, where the runs are of the paper's own env, as labelled horizontal lines
-    (they are at 3e6 steps, whatever the x axis shows)."""
+    (they are at 3e6 steps, whatever the x axis shows). ``x``: "steps" (of the env's own control step) or
+    "seconds" (simulated)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -536,15 +552,20 @@ def plot_env(env: str, stats: Sequence[GroupStats], path: Path, title: str | Non
     for s in stats:
         label = s.label + (f" [{s.key.backend}]" if len(backends) > 1 else "") + f" (n={len(s.runs)})"
         mean = s.values.mean(axis=0)
-        (line,) = ax.plot(s.steps, mean, label=label, marker="." if len(s.steps) < 30 else None)
+        along = s.steps * _seconds_per_step(s) if x == "seconds" else s.steps
+        (line,) = ax.plot(along, mean, label=label, marker="." if len(s.steps) < 30 else None)
         low, high = statistics.mean_interval_band(s.values)
         if len(s.runs) > 1:
-            ax.fill_between(s.steps, low, high, color=line.get_color(), alpha=0.2, linewidth=0)
+            ax.fill_between(along, low, high, color=line.get_color(), alpha=0.2, linewidth=0)
         if s.paper is not None:
             ax.axhline(s.paper.final_mean, color=line.get_color(), linestyle="--", linewidth=1,
                        label=f"{s.label}: paper final at {metrics.PAPER_TOTAL_TIMESTEPS:.0e} steps")
     scaled = any(s.key.time_scale > 1 for s in stats)
-    ax.set_xlabel("steps of the env's own control step (simulated time / its dt)" if scaled else "environment steps")
+    if x == "seconds":
+        ax.set_xlabel("simulated seconds")
+    else:
+        ax.set_xlabel("steps of the env's own control step (simulated time / its dt)" if scaled else
+                      "environment steps")
     ax.set_ylabel("evaluation return (mean over episodes)")
     ax.set_title(title or f"{env} ({', '.join(backends)}): mean over runs, 95% bootstrap interval")
     ax.grid(alpha=0.3)
@@ -555,7 +576,7 @@ def plot_env(env: str, stats: Sequence[GroupStats], path: Path, title: str | Non
     return write_atomic(path, png.getvalue())
 
 
-def write_report(runs: Sequence[Run], out_dir, interval: int | None = None) -> dict[str, Path]:
+def write_report(runs: Sequence[Run], out_dir, interval: int | None = None, x: str = "steps") -> dict[str, Path]:
     """Write results.csv, results.md and curves_<env>.png into ``out_dir``; returns {file name: path}."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -567,7 +588,7 @@ def write_report(runs: Sequence[Run], out_dir, interval: int | None = None) -> d
     }
     for env in dict.fromkeys(s.key.env for s in stats):
         name = "curves_" + re.sub(r"[^A-Za-z0-9_.-]", "_", env) + ".png"
-        written[name] = plot_env(env, [s for s in stats if s.key.env == env], out / name)
+        written[name] = plot_env(env, [s for s in stats if s.key.env == env], out / name, x=x)
     return written
 
 
@@ -649,7 +670,7 @@ def _png_name(prefix: str, env: str, budget: int | None) -> str:
 
 
 def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *, page: Path | None = None,
-                        source: str = "", interval: int | None = None) -> dict[str, Path]:
+                        source: str = "", interval: int | None = None, x: str = "steps") -> dict[str, Path]:
     """Tables, improvement probabilities and curves at each budget, into ``out_dir`` (results.csv,
     improvements.csv, results.md, curves_<env>_<budget>.png), and, with ``page``, the same as a results page
     whose figures lie in ``<page's folder>/results/``. At a budget only the runs that reached it count; a run
@@ -698,7 +719,7 @@ def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *,
         for env in dict.fromkeys(s.key.env for s in stats):
             name = _png_name("curves", env, budget)
             title = f"{env}: mean over runs, 95% bootstrap interval, to {budget:,} env steps"
-            written[name] = plot_env(env, [s for s in stats if s.key.env == env], figures / name, title)
+            written[name] = plot_env(env, [s for s in stats if s.key.env == env], figures / name, title, x=x)
             link = name if page is None else f"results/{name}"
             body += [f"![{env} at {budget} steps]({link})", ""]
         body += ["Where the numbers came from:", "", *provenance_table(stats), ""]
@@ -706,7 +727,8 @@ def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *,
     columns = ("budget", *TABLE_COLUMNS)
     written["results.csv"] = write_atomic(out / "results.csv", csv_text(columns, rows))
     written["improvements.csv"] = write_atomic(out / "improvements.csv", csv_text(IMPROVEMENT_COLUMNS, poi_rows))
-    command = f"python -m susacer_jax.report {source}" + (f" --page {page}" if page else "")
+    command = (f"python -m susacer_jax.report {source}" + (" --x seconds" if x == "seconds" else "")
+               + (f" --page {page}" if page else ""))
     intro = ["# Results", "", f"Written by `{command}` from the run folders under `{source}`; do not edit it by "
              "hand.", "", STATISTICS_NOTE, "Each table counts only the runs that reached its budget; a run "
              "extended past a budget counts there with its first evaluations, which are those of the shorter run.",
@@ -942,6 +964,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="a table per budget (env steps), counting the runs that reached it; repeatable (default: a campaign "
              "root's grid budgets, else one table of every run)",
     )
+    parser.add_argument("--x", choices=("steps", "seconds"), default="steps",
+                        help="the curves' x axis: steps of the env's own control step (default) or simulated "
+                             "seconds (from evaluations.csv's seconds column)")
     parser.add_argument("--page", metavar="FILE", default=None,
                         help="also write the report as a results page (docs/results.md), its figures in results/")
     parser.add_argument(
@@ -972,9 +997,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         elif budgets is not None or args.page is not None:
             budgets = budgets or [max(int(run.steps[-1]) for run in runs)]
             written = write_budget_report(runs, budgets, args.out, page=args.page and Path(args.page),
-                                          source=" ".join(args.paths), interval=args.interval)
+                                          source=" ".join(args.paths), interval=args.interval, x=args.x)
         else:
-            written = write_report(runs, args.out, args.interval)
+            written = write_report(runs, args.out, args.interval, x=args.x)
     except ReportError as error:
         print(f"report: error: {error}", file=sys.stderr)
         return 2

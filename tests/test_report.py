@@ -31,6 +31,7 @@ def make_run(
     te=None,
     finished=True,
     time_scale=None,
+    dt=None,
 ):
     """Write a run folder as the trainer does. ``e0`` / ``te`` are written verbatim into the YAML. ``steps`` are
     env steps (at ``time_scale`` k, k times the steps of the env's own control step)."""
@@ -43,8 +44,12 @@ def make_run(
         f"env:\n  name: {env}\n  backend: {backend}\n{scale_line}algo:\n{algo_lines}seed: {seed}\n"
         f"total_timesteps: {total}\neval:\n  interval: {steps[1] - steps[0] if len(steps) > 1 else 0}\n"
     )
-    lines = ["step,return_mean,return_std,episode_length_mean"]
-    lines += [f"{s},{r},1.0,1000" for s, r in zip(steps, returns, strict=True)]
+    if dt is None:  # as run folders written before the seconds column
+        lines = ["step,return_mean,return_std,episode_length_mean"]
+        lines += [f"{s},{r},1.0,1000" for s, r in zip(steps, returns, strict=True)]
+    else:  # dt: simulated seconds per env step
+        lines = ["step,seconds,return_mean,return_std,episode_length_mean"]
+        lines += [f"{s},{round(s * dt, 3)},{r},1.0,1000" for s, r in zip(steps, returns, strict=True)]
     (folder / "evaluations.csv").write_text("\n".join(lines) + "\n")
     if finished:
         summary = {
@@ -338,7 +343,7 @@ def test_time_scaled_runs_share_one_clock_and_are_reported_against_k(tmp_path):
                 make_run(tmp_path / f"hopper-{algo}-k{k}" / f"seed{seed}", algo=algo, seed=seed,
                          steps=[s * k for s in grid], returns=[0.0, 10.0 * k, 20.0 * k + shift + seed], total=1000,
                          e0=2 if algo == "susacer" else None, te=300000 if algo == "susacer" else None,
-                         time_scale=k)
+                         time_scale=k, dt=0.0165 / k)
     runs = [report.load_run(p) for p in report.find_runs([tmp_path])]
     assert all(run.steps.tolist() == grid for run in runs) and all(run.finished for run in runs)
     written = report.write_budget_report(runs, [1000], tmp_path / "out")
@@ -354,3 +359,11 @@ def test_time_scaled_runs_share_one_clock_and_are_reported_against_k(tmp_path):
     assert "Return against the control step's fineness k" in text
     assert "| hopper | pybullet | susacer E0=2 T_E=300000 | 3 | 0 1 |" in text
     assert written["time_scale_hopper_1000.png"].read_bytes().startswith(PNG_MAGIC)
+    # Against simulated seconds: every run's clock step is the env's own 16.5 ms, whatever its k.
+    assert all(run.dt == pytest.approx(0.0165, rel=1e-3) for run in runs)
+    seconds = report.write_budget_report(runs, [1000], tmp_path / "by_seconds", x="seconds")
+    assert seconds["curves_hopper_1000.png"].read_bytes().startswith(PNG_MAGIC)
+    old = report.load_run(make_run(tmp_path / "old" / "seed0", steps=grid, returns=[0.0, 1.0, 2.0], total=1000))
+    assert old.dt is None
+    with pytest.raises(report.ReportError, match="has no seconds column"):
+        report.write_budget_report([old], [1000], tmp_path / "old_out", x="seconds")
