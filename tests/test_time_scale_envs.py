@@ -40,18 +40,24 @@ def _actions(action_size: int) -> np.ndarray:
     return np.random.default_rng(0).uniform(-1, 1, (STEPS, 1, action_size)).astype(np.float32)
 
 
-def test_brax_spring_hopper_finer_step_is_the_same_physics():
-    """k = 3 on Brax's spring hopper (4 pipeline steps per control step, which 3 does not divide): three finer
-    steps of a held action equal one step of the original control period integrated with 6 steps of dt / 6, built
-    here from Brax directly; the three rewards, each divided by 3, sum to that step's reward."""
+@pytest.mark.parametrize("backend", [
+    "spring",
+    pytest.param("positional", marks=pytest.mark.slow),  # each Brax pipeline compiles for a minute or more
+    pytest.param("generalized", marks=pytest.mark.slow),
+    pytest.param("mjx", marks=pytest.mark.slow),
+])
+def test_brax_hopper_finer_step_is_the_same_physics(backend):
+    """k = 3 on Brax's hopper (4 pipeline steps per control step on every pipeline, which 3 does not divide): three
+    finer steps of a held action equal one step of the original control period integrated with 6 steps of dt / 6,
+    built here from Brax directly; the three rewards, each divided by 3, sum to that step's reward."""
     from brax import envs as brax_envs
 
-    fine = envs.make("hopper", "spring", 1, 1000, time_scale=K)
-    original = envs.make("hopper", "spring", 1, 1000)
+    fine = envs.make("hopper", backend, 1, 1000, time_scale=K)
+    original = envs.make("hopper", backend, 1, 1000)
     assert fine.dt == pytest.approx(original.dt / K, rel=1e-6)
     assert fine.episode_length == 1000 * K and fine.time_scale == K
 
-    reference = brax_envs.get_environment("hopper", backend="spring", n_frames=6)
+    reference = brax_envs.get_environment("hopper", backend=backend, n_frames=6)
     reference.sys = reference.sys.tree_replace({"opt.timestep": float(original.dt) / 6})
     reference_step = jax.jit(jax.vmap(reference.step))
     fine_step = jax.jit(fine.step)
