@@ -670,7 +670,8 @@ def _png_name(prefix: str, env: str, budget: int | None) -> str:
 
 
 def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *, page: Path | None = None,
-                        source: str = "", interval: int | None = None, x: str = "steps") -> dict[str, Path]:
+                        source: str = "", interval: int | None = None, x: str = "steps",
+                        budgets_given: Sequence[int] = ()) -> dict[str, Path]:
     """Tables, improvement probabilities and curves at each budget, into ``out_dir`` (results.csv,
     improvements.csv, results.md, curves_<env>_<budget>.png), and, with ``page``, the same as a results page
     whose figures lie in ``<page's folder>/results/``. At a budget only the runs that reached it count; a run
@@ -727,8 +728,8 @@ def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *,
     columns = ("budget", *TABLE_COLUMNS)
     written["results.csv"] = write_atomic(out / "results.csv", csv_text(columns, rows))
     written["improvements.csv"] = write_atomic(out / "improvements.csv", csv_text(IMPROVEMENT_COLUMNS, poi_rows))
-    command = (f"python -m susacer_jax.report {source}" + (" --x seconds" if x == "seconds" else "")
-               + (f" --page {page}" if page else ""))
+    command = (f"python -m susacer_jax.report {source}" + "".join(f" --budget {b}" for b in budgets_given)
+               + (" --x seconds" if x == "seconds" else "") + (f" --page {page}" if page else ""))
     intro = ["# Results", "", f"Written by `{command}` from the run folders under `{source}`; do not edit it by "
              "hand.", "", STATISTICS_NOTE, "Each table counts only the runs that reached its budget; a run "
              "extended past a budget counts there with its first evaluations, which are those of the shorter run.",
@@ -997,7 +998,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         elif budgets is not None or args.page is not None:
             budgets = budgets or [max(int(run.steps[-1]) for run in runs)]
             written = write_budget_report(runs, budgets, args.out, page=args.page and Path(args.page),
-                                          source=" ".join(args.paths), interval=args.interval, x=args.x)
+                                          source=" ".join(args.paths), interval=args.interval, x=args.x,
+                                          budgets_given=args.budget or ())
         else:
             written = write_report(runs, args.out, args.interval, x=args.x)
     except ReportError as error:
