@@ -45,7 +45,7 @@ import yaml
 
 from susacer_jax import metrics, statistics
 from susacer_jax.files import csv_text, write_atomic
-from susacer_jax.time_scale import time_scale_of
+from susacer_jax.time_scale import kept_in_seconds, time_scale_of
 
 EVALUATIONS = "evaluations.csv"
 REQUIRED_COLUMNS = ("step", "return_mean")
@@ -161,7 +161,11 @@ class Run:
 
     @property
     def total_timesteps(self) -> int | None:
-        return _number(_get(self.config, "total_timesteps"))
+        """The run's budget on the clock of ``steps`` (keep_in_seconds.budget=false budgets count env steps)."""
+        total = _number(_get(self.config, "total_timesteps"))
+        if total is None or self.time_scale == 1 or kept_in_seconds(self.config)["budget"]:
+            return total
+        return round(total / self.time_scale)
 
 
 def _read_config(folder: Path) -> dict:
@@ -223,6 +227,7 @@ def load_run(path) -> Run:
     steps, returns, seconds_per_step = _read_evaluations(folder / EVALUATIONS)
     try:
         k = time_scale_of(config)
+        kept_in_seconds(config)
     except ValueError as error:
         raise ReportError(f"{folder}: {error}") from None
     if k > 1:  # counted at the env's own control step, the clock budgets and intervals use (time_scale.py)
@@ -236,8 +241,9 @@ def load_run(path) -> Run:
     total = _number(_get(config, "total_timesteps"))
     if total is not None and not isinstance(total, int | float):
         raise ReportError(f"{folder}: total_timesteps is not a number: {total!r}")
-    finished = summary is not None and (total is None or steps[-1] >= total)
-    return Run(path=folder, config=config, steps=steps, returns=returns, finished=finished, summary=summary, dt=dt)
+    run = Run(path=folder, config=config, steps=steps, returns=returns, finished=False, summary=summary, dt=dt)
+    budget = run.total_timesteps
+    return dataclasses.replace(run, finished=summary is not None and (budget is None or steps[-1] >= budget))
 
 
 def find_runs(paths: Iterable) -> list[Path]:
