@@ -642,8 +642,8 @@ def improvement_table(rows: list[dict]) -> list[str]:
     head = ["env", "budget", "P(algo beats baseline)", "runs", "final result [95% CI]", "AULC [95% CI]"]
     lines = [_cells(head), "|" + "|".join("---" for _ in head) + "|"]
     for r in rows:
-        scale = f" (k={r['time_scale']})" if r["time_scale"] > 1 else ""
-        lines.append(_cells([r["env"] + scale, r["budget"], f"{r['algo']} over {r['baseline']}",
+        scale = f", k={r['time_scale']}" if r["time_scale"] > 1 else ""
+        lines.append(_cells([f"{r['env']} ({r['backend']}{scale})", r["budget"], f"{r['algo']} over {r['baseline']}",
                              f"{r['runs']} vs {r['baseline_runs']}", _poi_text(r, "final"), _poi_text(r, "aulc")]))
     return lines
 
@@ -655,7 +655,7 @@ def _poi_text(row: dict, name: str) -> str:
 
 def provenance_table(stats: Sequence[GroupStats]) -> list[str]:
     """Where each group's numbers came from: seeds, code commits, CPUs and dates (summary.json of each run)."""
-    head = ["env", "algo", "seeds", "code", "CPU", "finished (UTC)"]
+    head = ["env", "backend", "algo", "seeds", "code", "CPU", "finished (UTC)"]
     lines = [_cells(head), "|" + "|".join("---" for _ in head) + "|"]
     for s in stats:
         summaries = [run.summary or {} for run in s.runs]
@@ -666,7 +666,7 @@ def provenance_table(stats: Sequence[GroupStats]) -> list[str]:
         when = (f"{dates[0]}" + (f" to {dates[-1]}" if dates[-1] != dates[0] else "")) if dates else ""
         if running:
             when += f"{'; ' if when else ''}{running} still running or stopped"
-        lines.append(_cells([s.key.env, s.label, " ".join(str(r.seed) for r in s.runs), ", ".join(codes),
+        lines.append(_cells([s.key.env, s.key.backend, s.label, " ".join(str(r.seed) for r in s.runs), ", ".join(codes),
                              "; ".join(cpus), when]))
     return lines
 
@@ -702,7 +702,8 @@ def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *,
         body = [*header, *results_table(budget_rows), ""]
         if waiting:
             body += [f"Not yet at {budget} steps (left out here): "
-                     + ", ".join(f"{r.env}-{r.algo} seed {r.seed} (at {int(r.steps[-1])})" for r in waiting), ""]
+                     + ", ".join(f"{r.path.parent.name} ({r.backend}) seed {r.seed} (at {int(r.steps[-1])})"
+                                 for r in waiting), ""]
         if poi:
             body += ["Probability of improvement (a run of the first algorithm beats a run of the second):", "",
                      *improvement_table(poi), ""]

@@ -325,7 +325,7 @@ def test_budget_report_counts_runs_that_reached_each_budget_and_labels_the_paper
     assert (poi["budget"], poi["algo"], poi["baseline"]) == ("100000", "susacer", "acer")
     assert float(poi["final_poi"]) == pytest.approx(6 / 9)
     text = page.read_text()
-    assert "Not yet at 300000 steps (left out here): hopper-susacer seed 2 (at 100000)" in text
+    assert "Not yet at 300000 steps (left out here): hopper-susacer (pybullet) seed 2 (at 100000)" in text
     assert "at the paper's budget (3e6 steps, not 100000)" in text and "| 3000000 | 2551 ± 67 |" in text
     assert (page.parent / "results" / "curves_hopper_100000.png").read_bytes().startswith(PNG_MAGIC)
     assert "](results/curves_hopper_300000.png)" in text
