@@ -715,7 +715,7 @@ def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *,
                      ""]
             for env in dict.fromkeys(r["env"] for r in scale_rows):
                 name = _png_name("time_scale", env, budget)
-                title = f"{env}: final return against k at {budget:,} steps of the env's own control step"
+                title = f"{env}: final return against k, at {budget:,} steps of its own control step"
                 chosen = [s for s in stats if s.key.env == env]
                 written[name] = plot_time_scale(env, chosen, figures / name, title)
                 link = name if page is None else f"results/{name}"
@@ -784,7 +784,7 @@ def plot_time_scale(env: str, stats: Sequence[GroupStats], path: Path, title: st
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(7, 4.5), dpi=100)
+    fig = Figure(figsize=(8, 4.5), dpi=100)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
     for members in _by_setting(stats):
@@ -797,6 +797,7 @@ def plot_time_scale(env: str, stats: Sequence[GroupStats], path: Path, title: st
         ax.errorbar(ks, means, yerr=[np.maximum(means - low, 0), np.maximum(high - means, 0)], marker="o",
                     capsize=4, label=label)
     ax.set_xscale("log")
+    ax.minorticks_off()  # only the k that ran are labelled
     ax.set_xticks(sorted({s.key.time_scale for s in stats}))
     ax.set_xticklabels([str(k) for k in sorted({s.key.time_scale for s in stats})])
     ax.set_xlabel("k: control k times finer than the env's own step")
