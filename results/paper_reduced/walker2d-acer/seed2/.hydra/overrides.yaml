@@ -1,0 +1,5 @@
+- resume=/work/main/results/paper_reduced/walker2d-acer/seed2
+- total_timesteps=100000
+- checkpoint.keep=1
+- logger.progress=false
+- checkpoint.stop_after=900
