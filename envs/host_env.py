@@ -228,8 +228,13 @@ def _refine_control_step(env: Any, time_scale: int) -> None:
         unwrapped.frame_skip, unwrapped.model.opt.timestep = finer_physics(
             int(unwrapped.frame_skip), float(unwrapped.model.opt.timestep), time_scale)
     else:
-        raise ValueError(f"env.time_scale={time_scale}: {env.spec.id} is neither a PyBullet nor a MuJoCo env, so "
-                         "its control step cannot be split")
+        raise unsplittable(env.spec.id, time_scale)
+
+
+def unsplittable(env_id: str, time_scale: int) -> ValueError:
+    """The error for a time_scale > 1 on an env whose control step this module cannot split."""
+    return ValueError(f"env.time_scale={time_scale}: {env_id} is neither a PyBullet nor a MuJoCo env, so its control "
+                      "step cannot be split (use env.time_scale=1)")
 
 
 @contextlib.contextmanager

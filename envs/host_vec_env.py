@@ -28,6 +28,7 @@ from envs.host_env import (
     _import_gymnasium,
     default_workers,
     positive_int,
+    unsplittable,
 )
 
 
@@ -106,8 +107,7 @@ def make_gym_vec_env(
     episode_length = positive_int("episode_length", episode_length)
     time_scale = positive_int("time_scale", time_scale)
     if time_scale > 1 and simulator not in HOST_BACKENDS:
-        raise ValueError(f"env.time_scale={time_scale}: {env_id} is neither a PyBullet nor a MuJoCo env, so its "
-                         "control step cannot be split (use env.time_scale=1)")
+        raise unsplittable(env_id, time_scale)  # before any worker starts
     if num_workers is None:
         num_workers, share_with_host = default_workers(num_envs)
     if isinstance(num_workers, bool) or not isinstance(num_workers, numbers.Integral) or num_workers < 0:

@@ -43,7 +43,7 @@ import yaml
 
 from susacer_jax.config import ConfigError
 from susacer_jax.run import checkpoint
-from susacer_jax.time_scale import kept_in_seconds, time_scale_of
+from susacer_jax.time_scale import env_steps_per_budget_step
 
 REPO = Path(__file__).resolve().parents[1]
 CAMPAIGN_DIR = REPO / "configs" / "campaign"
@@ -213,7 +213,7 @@ def _grid_points(grid: Any, field: str, common: tuple[str, ...], root: Path, com
             if budget < interval:
                 raise ConfigError(f"{field}.budget={budget} is below one evaluation interval "
                                   f"(eval.interval={interval})")
-            scale = time_scale_of(cfg) if kept_in_seconds(cfg)["budget"] else 1
+            scale = env_steps_per_budget_step(cfg)
             folders[algo] = (f"{cfg.env.name}-{algo}" + (f"-{tag}" if tag else ""), interval, scale)
         # Seed by seed, the algorithms side by side: the first finished runs already compare them.
         for seed in lists["seeds"]:

@@ -45,7 +45,7 @@ import yaml
 
 from susacer_jax import metrics, statistics
 from susacer_jax.files import csv_text, write_atomic
-from susacer_jax.time_scale import kept_in_seconds, time_scale_of
+from susacer_jax.time_scale import env_steps_per_budget_step, time_scale_of
 
 EVALUATIONS = "evaluations.csv"
 REQUIRED_COLUMNS = ("step", "return_mean")
@@ -163,9 +163,10 @@ class Run:
     def total_timesteps(self) -> int | None:
         """The run's budget on the clock of ``steps`` (keep_in_seconds.budget=false budgets count env steps)."""
         total = _number(_get(self.config, "total_timesteps"))
-        if total is None or self.time_scale == 1 or kept_in_seconds(self.config)["budget"]:
+        if total is None or self.time_scale == 1:
             return total
-        return round(total / self.time_scale)
+        # steps count the env's own control steps, k env steps each; a budget counts env_steps_per_budget_step
+        return round(total * env_steps_per_budget_step(self.config) / self.time_scale)
 
 
 def _read_config(folder: Path) -> dict:
@@ -227,7 +228,7 @@ def load_run(path) -> Run:
     steps, returns, seconds_per_step = _read_evaluations(folder / EVALUATIONS)
     try:
         k = time_scale_of(config)
-        kept_in_seconds(config)
+        env_steps_per_budget_step(config)  # checks keep_in_seconds
     except ValueError as error:
         raise ReportError(f"{folder}: {error}") from None
     if k > 1:  # counted at the env's own control step, the clock budgets and intervals use (time_scale.py)
@@ -543,16 +544,35 @@ def _seconds_per_step(s: GroupStats) -> float:
     return float(np.mean(list(dts)))
 
 
+def _figure(width: float, height: float):
+    """A matplotlib Figure drawn off screen (no pyplot state, safe in threads)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height), dpi=100)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _write_png(fig, path: Path) -> Path:
+    fig.tight_layout()
+    png = io.BytesIO()
+    fig.savefig(png, format="png")
+    return write_atomic(path, png.getvalue())
+
+
+def _finish_axes(ax, title: str) -> None:
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize="small", loc="best")
+
+
 def plot_env(env: str, stats: Sequence[GroupStats], path: Path, title: str | None = None, x: str = "steps") -> Path:
     """Learning curves of one env: the mean over runs per group with the bootstrap 95% interval of the mean as
     a band; the paper's final results, where the runs are of the paper's own env, as labelled horizontal lines
     (they are at 3e6 steps, whatever the x axis shows). ``x``: "steps" (of the env's own control step) or
     "seconds" (simulated)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(8, 5), dpi=100)
-    FigureCanvasAgg(fig)
+    fig = _figure(8, 5)
     ax = fig.add_subplot()
     backends = sorted({s.key.backend for s in stats})
     for s in stats:
@@ -573,13 +593,8 @@ def plot_env(env: str, stats: Sequence[GroupStats], path: Path, title: str | Non
         ax.set_xlabel("steps of the env's own control step (simulated time / its dt)" if scaled else
                       "environment steps")
     ax.set_ylabel("evaluation return (mean over episodes)")
-    ax.set_title(title or f"{env} ({', '.join(backends)}): mean over runs, 95% bootstrap interval")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize="small", loc="best")
-    fig.tight_layout()
-    png = io.BytesIO()
-    fig.savefig(png, format="png")
-    return write_atomic(path, png.getvalue())
+    _finish_axes(ax, title or f"{env} ({', '.join(backends)}): mean over runs, 95% bootstrap interval")
+    return _write_png(fig, path)
 
 
 def write_report(runs: Sequence[Run], out_dir, interval: int | None = None, x: str = "steps") -> dict[str, Path]:
@@ -781,11 +796,7 @@ def time_scale_table(rows: list[dict]) -> list[str]:
 def plot_time_scale(env: str, stats: Sequence[GroupStats], path: Path, title: str) -> Path:
     """Final return against k (log axis), one line per setting: the mean over runs with the bootstrap 95%
     interval of the mean as error bars."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(8, 4.5), dpi=100)
-    FigureCanvasAgg(fig)
+    fig = _figure(8, 4.5)
     ax = fig.add_subplot()
     for members in _by_setting(stats):
         ks = np.array([m.key.time_scale for m in members])
@@ -802,13 +813,8 @@ def plot_time_scale(env: str, stats: Sequence[GroupStats], path: Path, title: st
     ax.set_xticklabels([str(k) for k in sorted({s.key.time_scale for s in stats})])
     ax.set_xlabel("k: control k times finer than the env's own step")
     ax.set_ylabel("final evaluation return (env's units)")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize="small", loc="best")
-    fig.tight_layout()
-    png = io.BytesIO()
-    fig.savefig(png, format="png")
-    return write_atomic(path, png.getvalue())
+    _finish_axes(ax, title)
+    return _write_png(fig, path)
 
 
 # --- ablation (E0 x T_E)
@@ -892,12 +898,8 @@ def _ablation_markdown(rows: list[dict], interval: int | None) -> str:
 def plot_ablation(env: str, rows: Sequence[dict], path: Path) -> Path:
     """Heat map(s) of the final result over E0 (rows) × T_E (columns), one panel per (backend, algo) of ``env``;
     each cell annotated with mean ± std over seeds and the paper's mean."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
     panels = _panels(rows)
-    fig = Figure(figsize=(6.5 * len(panels), 5), dpi=100)
-    FigureCanvasAgg(fig)
+    fig = _figure(6.5 * len(panels), 5)
     for number, ((_, backend, algo), panel) in enumerate(panels.items()):
         ax = fig.add_subplot(1, len(panels), number + 1)
         e0s, tes = _grid_axes(panel)
@@ -921,10 +923,7 @@ def plot_ablation(env: str, rows: Sequence[dict], path: Path) -> Path:
         ax.set_xlabel("T_E (environment steps)")
         ax.set_ylabel("E_0")
         ax.set_title(f"{env} ({backend}, {algo}): final result at {max(r['steps'] for r in panel)} steps")
-    fig.tight_layout()
-    png = io.BytesIO()
-    fig.savefig(png, format="png")
-    return write_atomic(path, png.getvalue())
+    return _write_png(fig, path)
 
 
 def write_ablation(runs: Sequence[Run], out_dir, interval: int | None = None, warn=None) -> dict[str, Path]:

@@ -75,8 +75,7 @@ class Program:
     index: int
     points: tuple[int, ...]
     plan: RunPlan  # the first point's plan (static parts are equal across the program)
-    config: DictConfig  # the first point's config: its env (make_env) and everything the points share
-    eval_episodes: int
+    config: DictConfig  # the first point's config: its env (make_env), eval.episodes and all the points share
 
 
 def _flatten(node: Any, prefix: str = "") -> dict[str, Any]:
@@ -165,7 +164,6 @@ def plan_sweep(cfgs: Sequence[DictConfig], overrides: Sequence[Sequence[str]] | 
                 points=tuple(points),
                 plan=plans[points[0]],
                 config=first,
-                eval_episodes=first.eval.episodes,
             )
         )
     return programs
@@ -295,7 +293,7 @@ def run_sweep(
                 f"vectorised; its {len(program.points)} points run one at a time")
             for point in program.points:
                 summary = train(cfgs[point], run_dirs[point], log=log)
-                record(point, program, {"status": "stopped" if "stopped_at" in summary else "completed", **summary})
+                record(point, program, {"status": _status(summary), **summary})
             continue
         _run_program(program, cfgs, run_dirs, overrides, max_parallel, log, record)
 
@@ -323,6 +321,11 @@ def _write_summary(folder: Path, rows: list[dict], wall_s: float) -> None:
     write_atomic(folder / f"{SUMMARY_NAME}.json", json.dumps({"wall_s": wall_s, "points": rows}, indent=2) + "\n")
 
 
+def _status(summary: dict) -> str:
+    """A finished point's status: "stopped" by checkpoint.stop_after (its folder resumes) or "completed"."""
+    return "stopped" if "stopped_at" in summary else "completed"
+
+
 class _ProgramRunner:
     """One program: the env, the agent and the three batched functions (init, chunk, evaluation), sharded over a
     1-D device mesh; the chunk and the evaluator are compiled once and serve every piece."""
@@ -331,7 +334,7 @@ class _ProgramRunner:
         self.program = program
         self.plan = plan = program.plan
         self.train_env = make_env(program.config, program.config.num_envs)
-        eval_env = make_env(program.config, program.eval_episodes)
+        eval_env = make_env(program.config, program.config.eval.episodes)
         agent = build_agent(plan, self.train_env)
         evaluate_one = make_evaluator(eval_env, agent.mean_action)
 
@@ -470,8 +473,7 @@ def _run_piece(runner: _ProgramRunner, piece: int, real: list[int], cfgs, run_di
                             on_diverged=diverged, start=start)
     for point, summary in zip(real, summaries, strict=True):
         if summary is not None:  # (None: diverged, recorded above)
-            status = "stopped" if "stopped_at" in summary else "completed"  # checkpoint.stop_after
-            record(point, program, {"status": status, **summary})
+            record(point, program, {"status": _status(summary), **summary})
 
 
 def _varying(overrides: Sequence[Sequence[str]], points: Sequence[int]) -> list[str]:

@@ -64,6 +64,12 @@ def kept_in_seconds(cfg: Any) -> dict[str, bool]:
     return kept
 
 
+def env_steps_per_budget_step(cfg: Any) -> int:
+    """How many env steps one step of ``total_timesteps`` is: k where ``keep_in_seconds.budget`` counts budgets in
+    control steps of the env's own step, else 1."""
+    return time_scale_of(cfg) if kept_in_seconds(cfg)["budget"] else 1
+
+
 def scaled_config(cfg: DictConfig) -> DictConfig:
     """The config a run at ``env.time_scale=k`` trains with (module docstring); ``cfg`` itself when k = 1."""
     k = time_scale_of(cfg)
