@@ -98,6 +98,20 @@ def plan_replay(cfg: Any, num_envs: int, window: int, window_field: str = "algo.
     return ReplayPlan(batch_size, capacity_per_env, learning_starts, updates_per_cycle, vector_steps_per_cycle)
 
 
+def flag(cfg: Any, path: str, missing: bool | None = None) -> bool:
+    """The true/false setting at ``path``, checked; ``missing`` (if given) where a config from before the setting
+    existed (a resumed run's config.yaml) lacks it."""
+    try:
+        value = value_at(cfg, path)
+    except ConfigError:
+        if missing is None:
+            raise
+        return missing
+    if not isinstance(value, bool):
+        raise ConfigError(f"{path}={value!r} must be true or false")
+    return value
+
+
 def plan_networks(cfg: Any) -> tuple[tuple[int, ...], str]:
     """(hidden_sizes, activation) from algo.hidden_sizes and algo.activation, checked."""
     from susacer_jax.networks import ACTIVATIONS

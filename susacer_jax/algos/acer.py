@@ -4,9 +4,15 @@ The jitted training chunk is ``lax.scan`` over cycles; a cycle collects ``vector
 (act with the sustain process, step every environment, add to replay) and then, once learning has started, does
 ``updates_per_cycle`` gradient steps. Numbers that a sweep varies live in ``TrainState.hyper`` as arrays, so
 ``jax.vmap`` over a leading axis of TrainState runs a grid of runs as one program; shapes live in AcerConfig.
+
+With ``normalize_obs`` the actor and critic see observations standardised by running statistics of every
+observation collected so far; the statistics travel with the actor (``NormalizedActor``), so the evaluation policy
+uses them too. The replay buffer keeps raw observations, and a minibatch is standardised with the statistics of the
+moment it is drawn (as Brax's SAC does), so old and new data pass through the same input layer.
 """
 
 import dataclasses
+import functools
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
@@ -15,10 +21,10 @@ import jax.numpy as jnp
 import optax
 
 from envs import EnvState, VecEnv
-from susacer_jax import losses, replay, sustain
+from susacer_jax import losses, normalization, replay, sustain
 from susacer_jax.algos import off_policy
 from susacer_jax.algos.common import swept_arrays
-from susacer_jax.config import number, plan_networks, plan_replay, plan_schedule, value_at
+from susacer_jax.config import flag, number, plan_networks, plan_replay, plan_schedule, value_at
 from susacer_jax.distributions import gaussian_log_prob
 from susacer_jax.networks import MLP, Critic
 
@@ -37,6 +43,7 @@ class AcerConfig:
     vector_steps_per_cycle: int = 1
     adam_eps: float = 1e-7  # the released code's Keras Adam default
     scale_std: bool = True  # sigma_0 / sqrt(min(E, L_max)) as the paper; False keeps sigma_0 (the released code)
+    normalize_obs: bool = False  # standardise the networks' inputs by running statistics (not in the paper)
 
 
 class Hyper(NamedTuple):
@@ -56,10 +63,19 @@ def make_hyper(**values: float) -> Hyper:
     return swept_arrays(Hyper, **values)
 
 
+class NormalizedActor(NamedTuple):
+    """The actor of a run with ``normalize_obs``: its network's parameters and the observation statistics that
+    both networks standardise their inputs with. Without ``normalize_obs`` the actor is the network's parameters
+    alone (the train state, and so every checkpoint, is then as it was before the option existed)."""
+
+    net: Any
+    obs_stats: normalization.RunningStats
+
+
 class TrainState(NamedTuple):
     """Everything a run needs to continue."""
 
-    actor_params: Any
+    actor_params: Any  # the actor network's parameters, or a NormalizedActor (AcerConfig.normalize_obs)
     critic_params: Any
     actor_opt_state: Any
     critic_opt_state: Any
@@ -103,18 +119,38 @@ class Acer:
 
     def mean_action(self, actor_params: Any, obs: jax.Array) -> jax.Array:
         """The evaluation policy: obs [..., obs_dim] -> mean action [..., action_dim]."""
-        return self.actor.apply(actor_params, obs)
+        actor_apply, _ = self.networks(actor_params)
+        return actor_apply(self.actor_net(actor_params), obs)
+
+    def networks(self, actor_params: Any) -> tuple[Callable, Callable]:
+        """(actor_apply, critic_apply): the two networks as functions of (their parameters, raw obs
+        [..., obs_dim]), standardising the observations first where ``normalize_obs``."""
+        if not self.config.normalize_obs:
+            return self.actor.apply, self.critic.apply
+        standardise = functools.partial(normalization.normalize, actor_params.obs_stats)
+        return (lambda params, obs: self.actor.apply(params, standardise(obs)),
+                lambda params, obs: self.critic.apply(params, standardise(obs)))
+
+    def actor_net(self, actor_params: Any) -> Any:
+        """The actor network's parameters (what its optimiser updates)."""
+        return actor_params.net if self.config.normalize_obs else actor_params
+
+    def _with_net(self, actor_params: Any, net: Any) -> Any:
+        return actor_params._replace(net=net) if self.config.normalize_obs else net
 
     def init(self, key: jax.Array, hyper: Hyper) -> TrainState:
         env_key, actor_key, critic_key, key = jax.random.split(key, 4)
         env_state = self.env.reset(env_key)
-        actor_params = self.actor.init(actor_key, env_state.obs[:1])
+        # The statistics start at mean 0, variance 1: the networks' first inputs are the raw observations.
+        net = self.actor.init(actor_key, env_state.obs[:1])
         critic_params = self.critic.init(critic_key, env_state.obs[:1])
+        actor_params = NormalizedActor(net, normalization.init_stats(self.env.obs_size)) if (
+            self.config.normalize_obs) else net
         num_envs, action_dim = self.env.num_envs, self.env.action_size
         return TrainState(
             actor_params=actor_params,
             critic_params=critic_params,
-            actor_opt_state=self.optimizer.init(actor_params),
+            actor_opt_state=self.optimizer.init(net),
             critic_opt_state=self.optimizer.init(critic_params),
             replay=off_policy.empty_replay(self.env, env_state, self.config.capacity_per_env),
             env_state=env_state,
@@ -133,6 +169,10 @@ class Acer:
     def collect_step(self, state: TrainState) -> tuple[TrainState, dict]:
         """One vector step: the Gaussian behaviour policy with the sustain process, env step, replay add."""
         schedule = self.schedule(state.env_steps, state.hyper)
+        if self.config.normalize_obs:
+            # The statistics count the observation about to be acted on, so the first step is already standardised.
+            stats = normalization.update_stats(state.actor_params.obs_stats, state.env_state.obs)
+            state = state._replace(actor_params=state.actor_params._replace(obs_stats=stats))
 
         def policy(inputs, obs, noise):
             actor_params, std = inputs
@@ -150,11 +190,13 @@ class Acer:
     def gradients(self, state: TrainState, batch: replay.Trajectories, key: jax.Array | None = None
                   ) -> tuple[Any, Any, dict]:
         """Actor and critic gradients of one minibatch (see ``acer_gradients``). ``key`` is unused (SusACER's
-        gradients draw no noise); it is there so SAC's and SusACER's gradients share one signature."""
+        gradients draw no noise); it is there so SAC's and SusACER's gradients share one signature. The actor's
+        gradients are those of its network's parameters (the observation statistics are not learned)."""
+        actor_apply, critic_apply = self.networks(state.actor_params)
         return acer_gradients(
-            self.actor.apply,
-            self.critic.apply,
-            state.actor_params,
+            actor_apply,
+            critic_apply,
+            self.actor_net(state.actor_params),
             state.critic_params,
             batch,
             self.schedule(state.env_steps, state.hyper),
@@ -167,14 +209,14 @@ class Acer:
         actor_grads, critic_grads, metrics = off_policy.minibatch_gradients(
             self.env, state, self.config.batch_size, self.sample_minibatch, self.gradients, sample_key, sample_key
         )
-        actor_params, actor_opt_state = self._adam_step(
-            state.actor_params, state.actor_opt_state, actor_grads, state.hyper.actor_lr
+        net, actor_opt_state = self._adam_step(
+            self.actor_net(state.actor_params), state.actor_opt_state, actor_grads, state.hyper.actor_lr
         )
         critic_params, critic_opt_state = self._adam_step(
             state.critic_params, state.critic_opt_state, critic_grads, state.hyper.critic_lr
         )
         state = state._replace(
-            actor_params=actor_params,
+            actor_params=self._with_net(state.actor_params, net),
             critic_params=critic_params,
             actor_opt_state=actor_opt_state,
             critic_opt_state=critic_opt_state,
@@ -297,6 +339,8 @@ def plan_acer(cfg: Any, num_envs: int) -> tuple[AcerConfig, Hyper]:
         **replay_plan._asdict(),
         adam_eps=number(cfg, "algo.adam_eps", low=0, low_open=True),
         scale_std=bool(value_at(cfg, "algo.scale_std")),
+        # A run folder from before the option existed ran without it.
+        normalize_obs=flag(cfg, "algo.normalize_obs", missing=False),
     )
     return config, hyper
 
