@@ -48,7 +48,9 @@ from susacer_jax.files import csv_text, write_atomic
 from susacer_jax.time_scale import env_steps_per_budget_step, time_scale_of
 
 EVALUATIONS = "evaluations.csv"
-REQUIRED_COLUMNS = ("step", "return_mean")
+RETURN = "return_mean"
+REQUIRED_COLUMNS = ("step", RETURN)
+ENV_COLUMN_PREFIX = "env_"  # the env's own parts of its steps (run/folder.py)
 PAPER_BACKEND = "pybullet"
 PYBULLET_IDS = {
     "ant": "AntBulletEnv-v0",
@@ -64,6 +66,7 @@ TABLE_COLUMNS = (
     "e0",
     "te",
     "time_scale",
+    "setting",
     "runs",
     "steps",
     "final_mean",
@@ -130,6 +133,22 @@ class Run:
     finished: bool
     summary: dict | None = field(default=None, repr=False)
     dt: float | None = None  # simulated seconds per step of ``steps`` (the env's own control step), if recorded
+    # evaluations.csv's env_<name> columns (the env's own parts of its steps, per-step means), [T] each; NaN
+    # where a row lacks one (rows written before the column existed)
+    columns: dict = field(default_factory=dict, repr=False)
+    measure: str = RETURN  # what ``returns`` holds: the return, or the env_<name> column ``measuring`` chose
+
+    def measuring(self, column: str) -> Run:
+        """This run with ``returns`` replaced by one of its env_<name> columns (``--y``), every row of it."""
+        if column == RETURN:
+            return self
+        if column not in self.columns:
+            have = ", ".join(self.columns) or "none"
+            raise ReportError(f"{self.path / EVALUATIONS}: no column '{column}' (its env_ columns: {have})")
+        values = self.columns[column]
+        if np.isnan(values).any():
+            raise ReportError(f"{self.path / EVALUATIONS}: column '{column}' is empty in some rows")
+        return dataclasses.replace(self, returns=values, measure=column)
 
     @property
     def env(self) -> str:
@@ -185,9 +204,10 @@ def _read_config(folder: Path) -> dict:
     raise ReportError(f"{folder}: no config.yaml next to {EVALUATIONS}")
 
 
-def _read_evaluations(path: Path) -> tuple[np.ndarray, np.ndarray, float | None]:
-    """(steps, return_mean, simulated seconds per env step) of an evaluations.csv; the last is None where the file
-    has no ``seconds`` column (run folders written before it existed) or no evaluation after step 0.
+def _read_evaluations(path: Path) -> tuple[np.ndarray, np.ndarray, float | None, dict[str, np.ndarray]]:
+    """(steps, return_mean, simulated seconds per env step, {env_<name>: values}) of an evaluations.csv; the
+    seconds are None where the file has no ``seconds`` column (run folders written before it existed) or no
+    evaluation after step 0.
 
     A resumed run that evaluated a step again (its rows go back in steps): the later rows win.
     """
@@ -200,7 +220,8 @@ def _read_evaluations(path: Path) -> tuple[np.ndarray, np.ndarray, float | None]
                 raise ReportError(
                     f"{path}: missing column '{column}' (header: {','.join(header) or 'empty'})"
                 )
-        rows: list[tuple[int, float]] = []
+        rows: list[tuple[int, float, dict]] = []
+        names = [column for column in header if column.startswith(ENV_COLUMN_PREFIX)]
         for line, row in enumerate(reader, start=2):
             try:
                 step, value = float(row["step"]), float(row["return_mean"])
@@ -210,13 +231,21 @@ def _read_evaluations(path: Path) -> tuple[np.ndarray, np.ndarray, float | None]
                 raise ReportError(f"{path}:{line}: step must be a whole number >= 0, got {row['step']}")
             while rows and rows[-1][0] >= step:
                 rows.pop()
-            rows.append((int(step), value))
+            rows.append((int(step), value, {name: _float_or_nan(row.get(name)) for name in names}))
             if step > 0 and row.get("seconds") not in (None, ""):
                 seconds_per_step = float(row["seconds"]) / step
     if not rows:
         raise NoEvaluationsError(f"{path}: no evaluations yet")
-    steps, returns = zip(*rows, strict=True)
-    return np.asarray(steps, dtype=np.int64), np.asarray(returns, dtype=np.float64), seconds_per_step
+    steps, returns, extra = zip(*rows, strict=True)
+    columns = {name: np.array([e[name] for e in extra], dtype=np.float64) for name in names}
+    return np.asarray(steps, dtype=np.int64), np.asarray(returns, dtype=np.float64), seconds_per_step, columns
+
+
+def _float_or_nan(text: str | None) -> float:
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return math.nan
 
 
 def load_run(path) -> Run:
@@ -225,7 +254,7 @@ def load_run(path) -> Run:
     if folder.name == EVALUATIONS:
         folder = folder.parent
     config = _read_config(folder)
-    steps, returns, seconds_per_step = _read_evaluations(folder / EVALUATIONS)
+    steps, returns, seconds_per_step, columns = _read_evaluations(folder / EVALUATIONS)
     try:
         k = time_scale_of(config)
         env_steps_per_budget_step(config)  # checks keep_in_seconds
@@ -242,7 +271,8 @@ def load_run(path) -> Run:
     total = _number(_get(config, "total_timesteps"))
     if total is not None and not isinstance(total, int | float):
         raise ReportError(f"{folder}: total_timesteps is not a number: {total!r}")
-    run = Run(path=folder, config=config, steps=steps, returns=returns, finished=False, summary=summary, dt=dt)
+    run = Run(path=folder, config=config, steps=steps, returns=returns, finished=False, summary=summary, dt=dt,
+              columns=columns)
     budget = run.total_timesteps
     return dataclasses.replace(run, finished=summary is not None and (budget is None or steps[-1] >= budget))
 
@@ -271,6 +301,9 @@ class GroupKey(NamedTuple):
     e0: int | float | None  # as configured (at env.time_scale = k the run held k times as many env steps)
     te: int | float | None
     time_scale: int = 1
+    # the settings that tell this group from other runs of its env and algorithm ("algo.normalize_obs=true
+    # num_envs=64"): a sweep's points; "" where they all ran alike
+    setting: str = ""
 
 
 def _key_order(key: GroupKey):
@@ -278,14 +311,46 @@ def _key_order(key: GroupKey):
     unset = -math.inf
     e0 = key.e0 if isinstance(key.e0, int | float) else unset
     te = key.te if isinstance(key.te, int | float) else unset
-    return (key.env, key.backend, algo_rank, key.algo, e0, te, key.time_scale)
+    return (key.env, key.backend, algo_rank, key.algo, e0, te, key.time_scale, key.setting)
+
+
+# Settings a run's group is also told apart by where they differ among runs of one env and algorithm (a sweep):
+# num_envs and every algo.* field but those the key names already. The seed, the budget and the logging never do.
+SETTING_KEYS = ("num_envs",)
+SETTING_ALGO_EXCLUDED = ("name", "e0", "te")
+
+
+def _settings_of(run: Run) -> dict[str, str]:
+    """The run's setting keys as they would be written on the command line (true, [256, 256], 0.25)."""
+    algo = run.config.get("algo") or {}
+    found = {f"algo.{k}": v for k, v in algo.items() if k not in SETTING_ALGO_EXCLUDED}
+    found |= {k: run.config[k] for k in SETTING_KEYS if k in run.config}
+    return {k: json.dumps(v) if isinstance(v, bool | list | type(None)) else str(v) for k, v in found.items()}
+
+
+def _varying_settings(runs: Sequence[Run]) -> list[str]:
+    """The setting keys that every run has and not all with one value (a key added to the config later, absent
+    from older run folders, is left out rather than splitting runs that ran alike)."""
+    settings = [_settings_of(run) for run in runs]
+    common = set.intersection(*(set(s) for s in settings))
+    return sorted(k for k in common if len({s[k] for s in settings}) > 1)
 
 
 def group_runs(runs: Iterable[Run]) -> dict[GroupKey, list[Run]]:
-    """Runs grouped by (env, backend, algo, E0, T_E, time scale), in table order (algos in the paper's order)."""
+    """Runs grouped by (env, backend, algo, E0, T_E, time scale, setting), in table order (algos in the paper's
+    order); the setting names the values of the SETTING_KEYS and algo.* fields that differ among the runs of one
+    env, backend and algorithm."""
+    runs = list(runs)
+    by_algo: dict[tuple, list[Run]] = {}
+    for run in runs:
+        by_algo.setdefault((run.env, run.backend, run.algo), []).append(run)
+    varying = {key: _varying_settings(members) for key, members in by_algo.items()}
     groups: dict[GroupKey, list[Run]] = {}
     for run in runs:
-        groups.setdefault(GroupKey(run.env, run.backend, run.algo, run.e0, run.te, run.time_scale), []).append(run)
+        settings = _settings_of(run)
+        setting = " ".join(f"{k}={settings[k]}" for k in varying[(run.env, run.backend, run.algo)])
+        key = GroupKey(run.env, run.backend, run.algo, run.e0, run.te, run.time_scale, setting)
+        groups.setdefault(key, []).append(run)
     return {key: groups[key] for key in sorted(groups, key=_key_order)}
 
 
@@ -349,6 +414,7 @@ class GroupStats:
     @property
     def label(self) -> str:
         scale = f" k={self.key.time_scale}" if self.key.time_scale > 1 else ""
+        scale += f" {self.key.setting}" if self.key.setting else ""
         if self.key.e0 is None and self.key.te is None:
             return self.key.algo + scale
         return f"{self.key.algo} E0={self.key.e0} T_E={self.key.te}{scale}"
@@ -486,12 +552,15 @@ def _cells(cells) -> str:
 def results_table(rows: list[dict]) -> list[str]:
     """Markdown lines: our numbers, one row per group (no paper numbers: they are at another budget)."""
     scaled = any(r["time_scale"] > 1 for r in rows)  # a column for k only where some run has k > 1
-    head = ["env", "backend", "algo", "E0", "T_E", *(["k"] if scaled else []), "seeds", "steps",
+    swept = any(r["setting"] for r in rows)  # and one for the settings where runs of an algorithm differ
+    head = ["env", "backend", "algo", "E0", "T_E", *(["k"] if scaled else []), *(["setting"] if swept else []),
+            "seeds", "steps",
             "final, mean ± std", "final, IQM [95% CI]", "AULC, mean ± std", "AULC, IQM [95% CI]", "note"]
     lines = [_cells(head), "|" + "|".join("---" for _ in head) + "|"]
     for r in rows:
         lines.append(_cells([
-            r["env"], r["backend"], r["algo"], r["e0"], r["te"], *([r["time_scale"]] if scaled else []), r["seeds"],
+            r["env"], r["backend"], r["algo"], r["e0"], r["te"], *([r["time_scale"]] if scaled else []),
+            *([r["setting"]] if swept else []), r["seeds"],
             r["steps"],
             _pm(r["final_mean"], r["final_std"]),
             _interval_text(r["final_iqm"], r["final_iqm_low"], r["final_iqm_high"]),
@@ -571,7 +640,8 @@ def plot_env(env: str, stats: Sequence[GroupStats], path: Path, title: str | Non
     """Learning curves of one env: the mean over runs per group with the bootstrap 95% interval of the mean as
     a band; the paper's final results, where the runs are of the paper's own env, as labelled horizontal lines
     (they are at 3e6 steps, whatever the x axis shows). ``x``: "steps" (of the env's own control step) or
-    "seconds" (simulated)."""
+    "seconds" (simulated). Runs ``measuring`` an env_<name> column draw that column (and no paper lines)."""
+    measure = stats[0].runs[0].measure
     fig = _figure(8, 5)
     ax = fig.add_subplot()
     backends = sorted({s.key.backend for s in stats})
@@ -583,7 +653,7 @@ def plot_env(env: str, stats: Sequence[GroupStats], path: Path, title: str | Non
         low, high = statistics.mean_interval_band(s.values)
         if len(s.runs) > 1:
             ax.fill_between(along, low, high, color=line.get_color(), alpha=0.2, linewidth=0)
-        if s.paper is not None:
+        if s.paper is not None and measure == RETURN:
             ax.axhline(s.paper.final_mean, color=line.get_color(), linestyle="--", linewidth=1,
                        label=f"{s.label}: paper final at {metrics.PAPER_TOTAL_TIMESTEPS:.0e} steps")
     scaled = any(s.key.time_scale > 1 for s in stats)
@@ -592,7 +662,8 @@ def plot_env(env: str, stats: Sequence[GroupStats], path: Path, title: str | Non
     else:
         ax.set_xlabel("steps of the env's own control step (simulated time / its dt)" if scaled else
                       "environment steps")
-    ax.set_ylabel("evaluation return (mean over episodes)")
+    ax.set_ylabel("evaluation return (mean over episodes)" if measure == RETURN else
+                  f"{measure[len(ENV_COLUMN_PREFIX):]} per step in evaluation (mean over episodes)")
     _finish_axes(ax, title or f"{env} ({', '.join(backends)}): mean over runs, 95% bootstrap interval")
     return _write_png(fig, path)
 
@@ -613,9 +684,26 @@ def write_report(runs: Sequence[Run], out_dir, interval: int | None = None, x: s
     return written
 
 
+def write_curves(runs: Sequence[Run], column: str, out_dir, interval: int | None = None, x: str = "steps",
+                 budget: int | None = None) -> dict[str, Path]:
+    """``<column>_<env>.png`` per env: the curves of one env_<name> column of evaluations.csv (``--y``: forward
+    velocity, PyBullet's progress, ...), drawn as the return's curves are; ``budget`` cuts them there."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    measured = [run.measuring(column) for run in runs if reached(run, budget)]
+    if not measured:
+        raise ReportError(f"no run reached {budget} steps")
+    stats = [group_stats(key, group, interval, budget) for key, group in group_runs(measured).items()]
+    written = {}
+    for env in dict.fromkeys(s.key.env for s in stats):
+        name = _png_name(column, env, budget)
+        written[name] = plot_env(env, [s for s in stats if s.key.env == env], out / name, x=x)
+    return written
+
+
 # --- budgets: campaigns and the results page
 
-IMPROVEMENT_COLUMNS = ("env", "backend", "time_scale", "budget", "algo", "baseline", "runs", "baseline_runs",
+IMPROVEMENT_COLUMNS = ("env", "backend", "time_scale", "setting", "budget", "algo", "baseline", "runs", "baseline_runs",
                        "final_poi", "final_poi_low", "final_poi_high", "aulc_poi", "aulc_poi_low", "aulc_poi_high")
 IMPROVEMENT_PAIRS = (("susacer", "acer"), ("sussac", "sac"))  # an algorithm with sustain against its plain one
 
@@ -636,14 +724,14 @@ def campaign_budgets(path: Path) -> list[int] | None:
 def improvements(stats: Sequence[GroupStats], budget: int) -> list[dict]:
     """Per env, the probability that a run with sustain beats a run of its plain algorithm (final result and
     AULC), with percentile-bootstrap 95% intervals (each algorithm's runs resampled on their own)."""
-    by_key = {(s.key.env, s.key.backend, s.key.time_scale, s.key.algo): s for s in stats}
+    by_key = {(s.key.env, s.key.backend, s.key.time_scale, s.key.setting, s.key.algo): s for s in stats}
     rows = []
-    for (env, backend, k, algo), ours in by_key.items():
+    for (env, backend, k, setting, algo), ours in by_key.items():
         for sustained, plain in IMPROVEMENT_PAIRS:
-            theirs = by_key.get((env, backend, k, plain))
+            theirs = by_key.get((env, backend, k, setting, plain))
             if algo != sustained or theirs is None:
                 continue
-            row = {"env": env, "backend": backend, "time_scale": k, "budget": budget, "algo": algo,
+            row = {"env": env, "backend": backend, "time_scale": k, "setting": setting, "budget": budget, "algo": algo,
                    "baseline": plain, "runs": len(ours.runs), "baseline_runs": len(theirs.runs)}
             for name, x, y in (("final", ours.finals, theirs.finals), ("aulc", ours.aulcs, theirs.aulcs)):
                 low, high = statistics.improvement_interval(x, y)
@@ -658,6 +746,7 @@ def improvement_table(rows: list[dict]) -> list[str]:
     lines = [_cells(head), "|" + "|".join("---" for _ in head) + "|"]
     for r in rows:
         scale = f", k={r['time_scale']}" if r["time_scale"] > 1 else ""
+        scale += f", {r['setting']}" if r["setting"] else ""
         lines.append(_cells([f"{r['env']} ({r['backend']}{scale})", r["budget"], f"{r['algo']} over {r['baseline']}",
                              f"{r['runs']} vs {r['baseline_runs']}", _poi_text(r, "final"), _poi_text(r, "aulc")]))
     return lines
@@ -975,6 +1064,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--x", choices=("steps", "seconds"), default="steps",
                         help="the curves' x axis: steps of the env's own control step (default) or simulated "
                              "seconds (from evaluations.csv's seconds column)")
+    parser.add_argument("--y", metavar="COLUMN", default=RETURN,
+                        help="draw the curves of this evaluations.csv column instead (an env_<name> column: "
+                             "env_x_velocity on Brax, env_progress on PyBullet, ...); writes <COLUMN>_<env>.png only")
     parser.add_argument("--page", metavar="FILE", default=None,
                         help="also write the report as a results page (docs/results.md), its figures in results/")
     parser.add_argument(
@@ -999,6 +1091,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             budgets = campaign_budgets(Path(args.paths[0]))
         if budgets is not None and any(b <= 0 for b in budgets):
             raise ReportError(f"--budget must be > 0, got {min(budgets)}")
+        if args.y != RETURN:
+            if args.ablation or args.page is not None or (args.budget and len(args.budget) > 1):
+                raise ReportError("--y draws one column's curves: give it alone, or with one --budget")
+            written = write_curves(runs, args.y, args.out, args.interval, x=args.x,
+                                   budget=args.budget[0] if args.budget else None)
+            print(f"{len(runs)} runs; wrote " + ", ".join(str(p) for p in written.values()))
+            return 0
         if args.ablation:
             warn = functools.partial(print, "report: warning:", file=sys.stderr)
             written = write_ablation(runs, args.out, args.interval, warn=warn)

@@ -32,6 +32,8 @@ def make_run(
     finished=True,
     time_scale=None,
     dt=None,
+    env_columns=None,
+    algo_settings=None,
 ):
     """Write a run folder as the trainer does. ``e0`` / ``te`` are written verbatim into the YAML. ``steps`` are
     env steps (at ``time_scale`` k, k times the steps of the env's own control step)."""
@@ -40,6 +42,7 @@ def make_run(
     algo_lines = f"  name: {algo}\n" + (f"  e0: {e0}\n" if e0 is not None else "")
     algo_lines += f"  te: {te}\n" if te is not None else ""
     scale_line = f"  time_scale: {time_scale}\n" if time_scale is not None else ""
+    algo_lines += "".join(f"  {k}: {v}\n" for k, v in (algo_settings or {}).items())
     (folder / "config.yaml").write_text(
         f"env:\n  name: {env}\n  backend: {backend}\n{scale_line}algo:\n{algo_lines}seed: {seed}\n"
         f"total_timesteps: {total}\neval:\n  interval: {steps[1] - steps[0] if len(steps) > 1 else 0}\n"
@@ -50,6 +53,8 @@ def make_run(
     else:  # dt: simulated seconds per env step
         lines = ["step,seconds,return_mean,return_std,episode_length_mean"]
         lines += [f"{s},{round(s * dt, 3)},{r},1.0,1000" for s, r in zip(steps, returns, strict=True)]
+    for name, values in (env_columns or {}).items():  # {env_<name>: [one value per row]}
+        lines = [f"{lines[0]},{name}", *(f"{line},{v}" for line, v in zip(lines[1:], values, strict=True))]
     (folder / "evaluations.csv").write_text("\n".join(lines) + "\n")
     if finished:
         summary = {
@@ -367,3 +372,54 @@ def test_time_scaled_runs_share_one_clock_and_are_reported_against_k(tmp_path):
     assert old.dt is None
     with pytest.raises(report.ReportError, match="has no seconds column"):
         report.write_budget_report([old], [1000], tmp_path / "old_out", x="seconds")
+
+
+def test_y_draws_an_env_column_and_names_a_missing_one(tmp_path, capsys):
+    from matplotlib import image
+
+    root = tmp_path / "runs"
+    velocities = {0: [0.0, 0.5, 1.0, 1.5, 2.0, 2.5], 1: [0.0, 0.1, 0.2, 0.3, 0.4, 0.5]}
+    for seed, values in velocities.items():
+        make_run(root / f"sus{seed}", backend="spring", algo="susacer", e0=4, te=30000, seed=seed,
+                 returns=SUSACER[seed], env_columns={"env_x_velocity": values, "env_reward_ctrl": [-0.1] * 6})
+    runs = [report.load_run(p) for p in report.find_runs([root])]
+    assert set(runs[0].columns) == {"env_x_velocity", "env_reward_ctrl"}
+    measured = [run.measuring("env_x_velocity") for run in runs]
+    stats = report.group_stats(*next(iter(report.group_runs(measured).items())))
+    np.testing.assert_allclose(stats.values.mean(axis=0), [0.0, 0.3, 0.6, 0.9, 1.2, 1.5])
+    np.testing.assert_allclose(sorted(stats.finals), [0.5, 2.5])
+
+    out = tmp_path / "out"
+    assert report.main([str(root), "--out", str(out), "--y", "env_x_velocity", "--budget", "1800000"]) == 0
+    png = out / "env_x_velocity_hopper_1800000.png"
+    assert png.read_bytes()[:8] == PNG_MAGIC and image.imread(png).std() > 0.01
+    assert not (out / "results.md").exists()  # the column's curves only
+
+    assert report.main([str(root), "--out", str(out), "--y", "env_progress"]) == 2
+    error = capsys.readouterr().err
+    assert "no column 'env_progress'" in error and "env_x_velocity, env_reward_ctrl" in error
+    assert report.main([str(root), "--out", str(out), "--y", "env_x_velocity", "--page", str(tmp_path / "p.md")]) == 2
+
+
+def test_a_sweeps_points_are_groups_of_their_own_and_older_runs_do_not_split(tmp_path):
+    root = tmp_path / "sweep"
+    for seed in (0, 1):
+        for normalize in ("true", "false"):
+            make_run(root / f"n{normalize}{seed}", backend="spring", algo="susacer", e0=4, te=30000, seed=seed,
+                     returns=SUSACER[seed] if normalize == "true" else ACER[seed],
+                     algo_settings={"normalize_obs": normalize, "actor_lr": 1e-4})
+        # ACER runs from before normalize_obs existed beside one that has it: they ran alike, one group
+        make_run(root / f"acer{seed}", backend="spring", algo="acer", seed=seed, returns=ACER[seed],
+                 algo_settings={"actor_lr": 1e-4})
+    make_run(root / "acer2", backend="spring", algo="acer", seed=2, returns=ACER[0],
+             algo_settings={"actor_lr": 1e-4, "normalize_obs": "false"})
+    groups = report.group_runs(report.load_run(p) for p in report.find_runs([root]))
+    settings = {(key.algo, key.setting): len(runs) for key, runs in groups.items()}
+    assert settings == {("susacer", "algo.normalize_obs=true"): 2, ("susacer", "algo.normalize_obs=false"): 2,
+                        ("acer", ""): 3}
+    stats = [report.group_stats(key, runs) for key, runs in groups.items()]
+    rows = {s.label: report._table_row(s) for s in stats}
+    assert rows["susacer E0=4 T_E=30000 algo.normalize_obs=true"]["final_mean"] == (2500 + 3000) / 2
+    assert rows["susacer E0=4 T_E=30000 algo.normalize_obs=false"]["final_mean"] == (1200 + 1600) / 2
+    table = "\n".join(report.results_table(list(rows.values())))
+    assert "| setting |" in table and "algo.normalize_obs=true" in table
