@@ -300,6 +300,7 @@ def test_kl_early_stop_skips_every_step_after_the_first_one_above_the_threshold(
         ("algo.value_clip_mode=huber", "algo.value_clip_mode"),
         ("algo.entropy_coef=-1", "algo.entropy_coef"),
         ("algo.normalize_obs=maybe", "algo.normalize_obs"),
+        ("algo.lr_schedule=cosine", "algo.lr_schedule"),
         ("algo.max_grad_norm=0", "algo.max_grad_norm"),
         ("algo.hidden_sizes=[]", "algo.hidden_sizes"),
     ],
@@ -396,3 +397,29 @@ def test_ppo_sweep_point_equals_the_single_run(tmp_path):
     assert_same_run(dirs[1], tmp_path / "single")
     with pytest.raises(AssertionError):
         assert_same_run(dirs[0], dirs[1])
+
+
+def test_linear_lr_schedule_anneals_over_the_budgets_rollouts_and_steps_with_it():
+    # PPO_TINY: rollouts of 4 envs x 8 steps = 32 env steps, total_timesteps 256 -> R = 8 rollouts
+    agent, plan = _agent("algo.lr_schedule=linear")
+    assert agent.config.anneal_rollouts == 8
+    lr = float(plan.hyper.lr)
+    cycle = jax.jit(agent.cycle)
+    state = agent.init(jax.random.PRNGKey(0), plan.hyper)
+    seen, states = [], []
+    for _ in range(10):
+        states.append(state)
+        state, metrics = cycle(state)
+        seen.append(float(metrics["lr"]))
+    expected = [lr * max(1 - r / 8, 1 / 8) for r in range(10)]  # the last planned rollout and later: lr / 8
+    np.testing.assert_allclose(seen, expected, rtol=1e-6)
+    # The step really is taken with it: rollout 4 (lr / 2) equals a constant-rate agent's at lr / 2.
+    constant, _ = _agent()
+    assert constant.config.anneal_rollouts == 0
+    half = states[4]._replace(hyper=states[4].hyper._replace(lr=jnp.float32(lr / 2)))
+    ours, _ = cycle(states[4])
+    theirs, _ = jax.jit(constant.cycle)(half)
+    for a, b in zip(jax.tree.leaves(ours.actor_params), jax.tree.leaves(theirs.actor_params), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-8)
+    full, _ = jax.jit(constant.cycle)(states[4])
+    assert not np.allclose(jax.tree.leaves(full.actor_params)[0], jax.tree.leaves(ours.actor_params)[0])

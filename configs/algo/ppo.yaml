@@ -6,6 +6,7 @@ horizon: 32             # vector steps per rollout (a cycle = one rollout and it
 minibatch_size: 256     # environment steps per minibatch; must divide num_envs * horizon
 epochs: 10              # passes over each rollout
 lr: 3.0e-4
+lr_schedule: constant   # linear: anneal lr to lr / R over the R rollouts of total_timesteps (CleanRL, SB3)
 clip: 0.2               # surrogate clip epsilon
 gae_lambda: 0.95
 gamma: 0.99

@@ -30,6 +30,10 @@ Choices where the paper is silent or ambiguous (the paper's PPO numbers most lik
 - Observation normalisation (optional): running mean/variance of every collected observation, updated after each
   rollout before its update, clipped to +-10. The statistics live in ``actor_params`` so the evaluator, which
   receives ``actor_params``, normalises exactly as training does.
+- *Learning-rate annealing* (``lr_schedule="linear"``, CleanRL's and SB3's common choice): the r-th rollout (from 0)
+  steps with ``lr * (1 - r / R)``, R the rollouts of ``total_timesteps``, so the last planned one steps with lr / R;
+  rollouts past R (a budget rounded up to whole evaluations, an extended run) keep lr / R. A run extended with a
+  larger ``total_timesteps`` therefore anneals over the new budget from where it is.
 - ``TrainState.updates`` counts scheduled minibatch steps (epochs x minibatches per rollout, the same at every point
   of a sweep); the fraction actually applied after the KL stop is the metric ``update_fraction``.
 """
@@ -46,7 +50,7 @@ from flax.linen.initializers import orthogonal
 from envs import EnvState, VecEnv, sharding
 from susacer_jax import losses, normalization
 from susacer_jax.algos.common import adam_step, all_finite, swept_arrays, track_episodes
-from susacer_jax.config import ConfigError, number, plan_networks, value_at
+from susacer_jax.config import ConfigError, flag, number, plan_networks, value_at
 from susacer_jax.distributions import gaussian_entropy, gaussian_log_prob
 from susacer_jax.networks import MLP, Critic
 
@@ -67,6 +71,7 @@ class PpoConfig:
     max_grad_norm: float = 0.5
     adam_eps: float = 1e-5
     init_log_std: float = 0.0
+    anneal_rollouts: int = 0  # R of the linear learning-rate schedule; 0 keeps the learning rate constant
 
     @property
     def num_minibatches(self) -> int:
@@ -329,6 +334,10 @@ class Ppo:
         config = self.config
         key, *epoch_keys = jax.random.split(state.key, config.epochs + 1)
         obs_stats, hyper = state.actor_params.obs_stats, state.hyper
+        if config.anneal_rollouts:
+            rollouts_done = state.updates // config.updates_per_cycle
+            fraction = jnp.maximum(1.0 - rollouts_done / config.anneal_rollouts, 1.0 / config.anneal_rollouts)
+            hyper = hyper._replace(lr=hyper.lr * fraction)
 
         def epoch(carry, epoch_key):
             order = jax.random.permutation(epoch_key, config.num_envs * config.horizon)
@@ -342,6 +351,7 @@ class Ppo:
         denominator = jnp.maximum(jnp.sum(weight), 1.0)
         metrics = {k: jnp.sum(v * weight) / denominator for k, v in info.items()}
         metrics["update_fraction"] = jnp.mean(weight)
+        metrics["lr"] = hyper.lr
         state = state._replace(
             actor_params=state.actor_params._replace(policy=trainable.policy, log_std=trainable.log_std),
             critic_params=trainable.critic,
@@ -409,9 +419,6 @@ def plan_ppo(cfg: Any, num_envs: int) -> tuple[PpoConfig, Hyper]:
     mode = value_at(cfg, "algo.value_clip_mode")
     if mode not in losses.VALUE_CLIP_MODES:
         raise ConfigError(f"algo.value_clip_mode={mode!r} is not one of: {', '.join(losses.VALUE_CLIP_MODES)}")
-    normalize_obs = value_at(cfg, "algo.normalize_obs")
-    if not isinstance(normalize_obs, bool):
-        raise ConfigError(f"algo.normalize_obs={normalize_obs!r} must be true or false")
     config = PpoConfig(
         num_envs=num_envs,
         horizon=horizon,
@@ -419,12 +426,13 @@ def plan_ppo(cfg: Any, num_envs: int) -> tuple[PpoConfig, Hyper]:
         epochs=number(cfg, "algo.epochs", integer=True, low=1),
         hidden_sizes=hidden_sizes,
         activation=activation,
-        normalize_obs=normalize_obs,
+        normalize_obs=flag(cfg, "algo.normalize_obs"),
         value_clip_mode=mode,
         value_coef=number(cfg, "algo.value_coef", low=0),
         max_grad_norm=number(cfg, "algo.max_grad_norm", low=0, low_open=True),
         adam_eps=number(cfg, "algo.adam_eps", low=0, low_open=True),
         init_log_std=number(cfg, "algo.init_log_std"),
+        anneal_rollouts=_anneal_rollouts(cfg, rollout_steps),
     )
     hyper = make_hyper(
         lr=number(cfg, "algo.lr", low=0, low_open=True),
@@ -436,3 +444,20 @@ def plan_ppo(cfg: Any, num_envs: int) -> tuple[PpoConfig, Hyper]:
         entropy_coef=number(cfg, "algo.entropy_coef", low=0),
     )
     return config, hyper
+
+
+LR_SCHEDULES = ("constant", "linear")
+
+
+def _anneal_rollouts(cfg: Any, rollout_steps: int) -> int:
+    """R of ``algo.lr_schedule=linear``: the rollouts of ``total_timesteps``; 0 for a constant learning rate (also
+    for a run folder from before the option existed)."""
+    try:
+        schedule = value_at(cfg, "algo.lr_schedule")
+    except ConfigError:
+        return 0
+    if schedule not in LR_SCHEDULES:
+        raise ConfigError(f"algo.lr_schedule={schedule!r} is not one of: {', '.join(LR_SCHEDULES)}")
+    if schedule == "constant":
+        return 0
+    return math.ceil(number(cfg, "total_timesteps", integer=True, low=1) / rollout_steps)
