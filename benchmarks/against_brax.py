@@ -122,22 +122,7 @@ def brax_ppo(env_name: str, backend: str, steps: int, report: Callable[[], None]
 def _brax_run(brax_train, env_name: str, backend: str, steps: int, report: Callable[[], None], **settings) -> dict:
     from brax import envs as brax_envs
 
-    current = getattr(jax, "device_put_replicated", None)
-    if current is None or getattr(current, "stand_in", False):
-        # brax 0.14.2 calls this name, which jax 0.10 removed: the same placement, a leading axis of one copy per
-        # device, placed as jax.pmap places its outputs (a mesh whose one axis is named after this trainer's pmap
-        # axis; set again for every run, as the trainer may differ). With a mesh axis of another name, Brax's
-        # first call of its training epoch takes these arrays with another sharding than its later calls, and its
-        # second epoch compiles the epoch again, inside a timed epoch (docs/benchmarks.md says which stored
-        # figures hold that compilation).
-        axis_name = sys.modules[brax_train.__module__]._PMAP_AXIS_NAME
-
-        def device_put_replicated(x, devices):
-            stacked = jax.tree.map(lambda y: np.stack([np.asarray(y)] * len(devices)), x)
-            return jax.pmap(lambda tree: tree, axis_name=axis_name, devices=devices)(stacked)
-
-        device_put_replicated.stand_in = True
-        jax.device_put_replicated = device_put_replicated
+    stand_in_device_put_replicated(brax_train)
     progress = []
 
     def progress_fn(step, metrics):
@@ -160,6 +145,26 @@ def _brax_run(brax_train, env_name: str, backend: str, steps: int, report: Calla
             # Brax's first epoch includes its compilation; its later epochs are comparable with our chunks.
             "steps_per_s_by_interval": [(int(step), float(m["training/sps"])) for step, m in progress
                                         if "training/sps" in m]}
+
+
+def stand_in_device_put_replicated(brax_train) -> None:
+    """Give jax the ``device_put_replicated`` that Brax's trainer ``brax_train`` calls (see below)."""
+    current = getattr(jax, "device_put_replicated", None)
+    if current is None or getattr(current, "stand_in", False):
+        # brax 0.14.2 calls this name, which jax 0.10 removed: the same placement, a leading axis of one copy per
+        # device, placed as jax.pmap places its outputs (a mesh whose one axis is named after this trainer's pmap
+        # axis; set again for every run, as the trainer may differ). With a mesh axis of another name, Brax's
+        # first call of its training epoch takes these arrays with another sharding than its later calls, and its
+        # second epoch compiles the epoch again, inside a timed epoch (docs/benchmarks.md says which stored
+        # figures hold that compilation).
+        axis_name = sys.modules[brax_train.__module__]._PMAP_AXIS_NAME
+
+        def device_put_replicated(x, devices):
+            stacked = jax.tree.map(lambda y: np.stack([np.asarray(y)] * len(devices)), x)
+            return jax.pmap(lambda tree: tree, axis_name=axis_name, devices=devices)(stacked)
+
+        device_put_replicated.stand_in = True
+        jax.device_put_replicated = device_put_replicated
 
 
 # --- side by side -------------------------------------------------------------------------------------------------

@@ -4,6 +4,7 @@ the turn-taking and alternating order of the ours-vs-Brax training comparisons."
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
@@ -138,3 +139,21 @@ def test_update_benchmark_programs_run_and_move_the_parameters():
         assert all(np.all(np.isfinite(np.asarray(x))) for x in after_leaves if np.issubdtype(x.dtype, np.floating))
         pairs = zip(before_leaves, after_leaves, strict=True)
         assert any(not np.array_equal(np.asarray(a), np.asarray(b)) for a, b in pairs)
+
+
+def test_wall_clock_figures_by_hand():
+    from wall_clock import at_budget, curve_on_grid, summarize
+
+    # wall_s, env_steps, return, x_velocity at each evaluation
+    a = np.array([[50.0, 0, 10.0, 0.0], [200.0, 1000, 300.0, 0.5], [500.0, 2000, 900.0, 1.5],
+                  [950.0, 3000, 600.0, 1.0]])
+    b = np.array([[80.0, 0, 20.0, 0.0], [400.0, 5000, 500.0, 1.0], [910.0, 9000, 700.0, 2.0]])
+    assert at_budget(a, 900.0).tolist() == [500.0, 2000, 900.0, 1.5]  # the last evaluation at or before 900 s
+    assert np.isnan(at_budget(b, 60.0)).all()  # none by then: still compiling
+    np.testing.assert_array_equal(curve_on_grid(a, np.array([0.0, 50.0, 499.0, 1000.0])), [np.nan, 10, 300, 600])
+    figures = summarize({("ant", "ppo"): [a, b], ("ant", "brax_ppo"): [b]}, budget_s=900.0)["ant"]
+    # ppo at 900 s: seed a 900 (500 s), seed b 500 (400 s) -> 700; best within the budget: 900 and 500 -> 700
+    assert figures["ppo"]["return_at_budget"] == 700.0 and figures["ppo"]["best_return"] == 700.0
+    assert figures["ppo"]["x_velocity_at_budget"] == 1.25 and figures["ppo"]["at_budget_over_best"] == 1.0
+    assert figures["brax_ppo"]["return_at_budget"] == 500.0
+    assert figures["ratios"] == {"ppo/brax_ppo": 700.0 / 500.0}
