@@ -1,0 +1,6 @@
+- algo.normalize_obs=False
+- seed=2
+- +sweep=tune_inputs
+- env=hopper
+- algo.updates_per_step=0.0625
+- total_timesteps=800000
