@@ -39,7 +39,6 @@ the budget and the best return within it (means over seeds), and ours over each 
 
 import argparse
 import csv
-import io
 import json
 import math
 import sys
@@ -206,13 +205,9 @@ def summarize(runs: dict[tuple[str, str], list[np.ndarray]], budget_s: float) ->
 
 
 def plot(env_name: str, runs: dict[str, list[np.ndarray]], budget_s: float, path: Path) -> Path:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    from susacer_jax.figures import figure, finish_axes, write_png
 
-    from susacer_jax.files import write_atomic
-
-    fig = Figure(figsize=(8, 5), dpi=100)
-    FigureCanvasAgg(fig)
+    fig = figure(8, 5)
     ax = fig.add_subplot()
     grid = np.linspace(0.0, budget_s, 200)
     for trainer, seed_rows in runs.items():
@@ -227,13 +222,8 @@ def plot(env_name: str, runs: dict[str, list[np.ndarray]], budget_s: float, path
                             linewidth=0)
     ax.set_xlabel("wall-clock minutes (compilation and evaluation included)")
     ax.set_ylabel("evaluation return (mean action, 5 episodes)")
-    ax.set_title(f"Brax {env_name}: mean over seeds, band = range of seeds")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize="small", loc="best")
-    fig.tight_layout()
-    png = io.BytesIO()
-    fig.savefig(png, format="png")
-    return write_atomic(path, png.getvalue())
+    finish_axes(ax, f"Brax {env_name}: mean over seeds, band = range of seeds")
+    return write_png(fig, path)
 
 
 def main(argv=None) -> int:

@@ -6,6 +6,7 @@ names the field and what is allowed.
 """
 
 import math
+from collections.abc import Collection
 from typing import Any, NamedTuple
 
 
@@ -98,17 +99,30 @@ def plan_replay(cfg: Any, num_envs: int, window: int, window_field: str = "algo.
     return ReplayPlan(batch_size, capacity_per_env, learning_starts, updates_per_cycle, vector_steps_per_cycle)
 
 
-def flag(cfg: Any, path: str, missing: bool | None = None) -> bool:
-    """The true/false setting at ``path``, checked; ``missing`` (if given) where a config from before the setting
-    existed (a resumed run's config.yaml) lacks it."""
+def _setting(cfg: Any, path: str, missing: Any = None) -> tuple[Any, bool]:
+    """(the value at ``path``, True), or (``missing``, False) where the config lacks it and ``missing`` is given: a
+    config from before the setting existed (a resumed run's config.yaml). ConfigError if it lacks it otherwise."""
     try:
-        value = value_at(cfg, path)
+        return value_at(cfg, path), True
     except ConfigError:
         if missing is None:
             raise
-        return missing
-    if not isinstance(value, bool):
+        return missing, False
+
+
+def flag(cfg: Any, path: str, missing: bool | None = None) -> bool:
+    """The true/false setting at ``path``, checked; ``missing`` (if given) where the config lacks it."""
+    value, found = _setting(cfg, path, missing)
+    if found and not isinstance(value, bool):
         raise ConfigError(f"{path}={value!r} must be true or false")
+    return value
+
+
+def choice(cfg: Any, path: str, allowed: Collection[str], missing: str | None = None) -> str:
+    """The setting at ``path``, one of ``allowed``; ``missing`` (if given) where the config lacks it."""
+    value, found = _setting(cfg, path, missing)
+    if found and value not in allowed:
+        raise ConfigError(f"{path}={value!r} is not one of: {', '.join(allowed)}")
     return value
 
 
@@ -119,10 +133,7 @@ def plan_networks(cfg: Any) -> tuple[tuple[int, ...], str]:
     hidden_sizes = tuple(value_at(cfg, "algo.hidden_sizes"))
     if not hidden_sizes or not all(isinstance(h, int) and h > 0 for h in hidden_sizes):
         raise ConfigError(f"algo.hidden_sizes={list(hidden_sizes)} must be a non-empty list of positive integers")
-    activation = value_at(cfg, "algo.activation")
-    if activation not in ACTIVATIONS:
-        raise ConfigError(f"algo.activation={activation!r} is not one of: {', '.join(ACTIVATIONS)}")
-    return hidden_sizes, activation
+    return hidden_sizes, choice(cfg, "algo.activation", ACTIVATIONS)
 
 
 def plan_schedule(cfg: Any, plain: bool) -> tuple[float, float]:

@@ -29,7 +29,6 @@ import argparse
 import csv
 import dataclasses
 import functools
-import io
 import json
 import math
 import re
@@ -44,6 +43,7 @@ import numpy as np
 import yaml
 
 from susacer_jax import metrics, statistics
+from susacer_jax.figures import figure, finish_axes, write_png
 from susacer_jax.files import csv_text, write_atomic
 from susacer_jax.time_scale import env_steps_per_budget_step, time_scale_of
 
@@ -613,36 +613,13 @@ def _seconds_per_step(s: GroupStats) -> float:
     return float(np.mean(list(dts)))
 
 
-def _figure(width: float, height: float):
-    """A matplotlib Figure drawn off screen (no pyplot state, safe in threads)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(width, height), dpi=100)
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _write_png(fig, path: Path) -> Path:
-    fig.tight_layout()
-    png = io.BytesIO()
-    fig.savefig(png, format="png")
-    return write_atomic(path, png.getvalue())
-
-
-def _finish_axes(ax, title: str) -> None:
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize="small", loc="best")
-
-
 def plot_env(env: str, stats: Sequence[GroupStats], path: Path, title: str | None = None, x: str = "steps") -> Path:
     """Learning curves of one env: the mean over runs per group with the bootstrap 95% interval of the mean as
     a band; the paper's final results, where the runs are of the paper's own env, as labelled horizontal lines
     (they are at 3e6 steps, whatever the x axis shows). ``x``: "steps" (of the env's own control step) or
     "seconds" (simulated). Runs ``measuring`` an env_<name> column draw that column (and no paper lines)."""
     measure = stats[0].runs[0].measure
-    fig = _figure(8, 5)
+    fig = figure(8, 5)
     ax = fig.add_subplot()
     backends = sorted({s.key.backend for s in stats})
     for s in stats:
@@ -664,8 +641,8 @@ def plot_env(env: str, stats: Sequence[GroupStats], path: Path, title: str | Non
                       "environment steps")
     ax.set_ylabel("evaluation return (mean over episodes)" if measure == RETURN else
                   f"{measure[len(ENV_COLUMN_PREFIX):]} per step in evaluation (mean over episodes)")
-    _finish_axes(ax, title or f"{env} ({', '.join(backends)}): mean over runs, 95% bootstrap interval")
-    return _write_png(fig, path)
+    finish_axes(ax, title or f"{env} ({', '.join(backends)}): mean over runs, 95% bootstrap interval")
+    return write_png(fig, path)
 
 
 def write_report(runs: Sequence[Run], out_dir, interval: int | None = None, x: str = "steps") -> dict[str, Path]:
@@ -679,7 +656,7 @@ def write_report(runs: Sequence[Run], out_dir, interval: int | None = None, x: s
         "results.md": write_atomic(out / "results.md", _markdown(rows, interval)),
     }
     for env in dict.fromkeys(s.key.env for s in stats):
-        name = "curves_" + re.sub(r"[^A-Za-z0-9_.-]", "_", env) + ".png"
+        name = _png_name("curves", env, None)
         written[name] = plot_env(env, [s for s in stats if s.key.env == env], out / name, x=x)
     return written
 
@@ -885,7 +862,7 @@ def time_scale_table(rows: list[dict]) -> list[str]:
 def plot_time_scale(env: str, stats: Sequence[GroupStats], path: Path, title: str) -> Path:
     """Final return against k (log axis), one line per setting: the mean over runs with the bootstrap 95%
     interval of the mean as error bars."""
-    fig = _figure(8, 4.5)
+    fig = figure(8, 4.5)
     ax = fig.add_subplot()
     for members in _by_setting(stats):
         ks = np.array([m.key.time_scale for m in members])
@@ -902,8 +879,8 @@ def plot_time_scale(env: str, stats: Sequence[GroupStats], path: Path, title: st
     ax.set_xticklabels([str(k) for k in sorted({s.key.time_scale for s in stats})])
     ax.set_xlabel("k: control k times finer than the env's own step")
     ax.set_ylabel("final evaluation return (env's units)")
-    _finish_axes(ax, title)
-    return _write_png(fig, path)
+    finish_axes(ax, title)
+    return write_png(fig, path)
 
 
 # --- ablation (E0 x T_E)
@@ -988,7 +965,7 @@ def plot_ablation(env: str, rows: Sequence[dict], path: Path) -> Path:
     """Heat map(s) of the final result over E0 (rows) × T_E (columns), one panel per (backend, algo) of ``env``;
     each cell annotated with mean ± std over seeds and the paper's mean."""
     panels = _panels(rows)
-    fig = _figure(6.5 * len(panels), 5)
+    fig = figure(6.5 * len(panels), 5)
     for number, ((_, backend, algo), panel) in enumerate(panels.items()):
         ax = fig.add_subplot(1, len(panels), number + 1)
         e0s, tes = _grid_axes(panel)
@@ -1012,7 +989,7 @@ def plot_ablation(env: str, rows: Sequence[dict], path: Path) -> Path:
         ax.set_xlabel("T_E (environment steps)")
         ax.set_ylabel("E_0")
         ax.set_title(f"{env} ({backend}, {algo}): final result at {max(r['steps'] for r in panel)} steps")
-    return _write_png(fig, path)
+    return write_png(fig, path)
 
 
 def write_ablation(runs: Sequence[Run], out_dir, interval: int | None = None, warn=None) -> dict[str, Path]:
@@ -1035,7 +1012,7 @@ def write_ablation(runs: Sequence[Run], out_dir, interval: int | None = None, wa
         "ablation.md": write_atomic(out / "ablation.md", _ablation_markdown(rows, interval)),
     }
     for env in dict.fromkeys(r["env"] for r in rows):
-        name = "ablation_" + re.sub(r"[^A-Za-z0-9_.-]", "_", env) + ".png"
+        name = _png_name("ablation", env, None)
         written[name] = plot_ablation(env, [r for r in rows if r["env"] == env], out / name)
     return written
 

@@ -50,7 +50,7 @@ from flax.linen.initializers import orthogonal
 from envs import EnvState, VecEnv, sharding
 from susacer_jax import losses, normalization
 from susacer_jax.algos.common import adam_step, all_finite, swept_arrays, track_episodes
-from susacer_jax.config import ConfigError, flag, number, plan_networks, value_at
+from susacer_jax.config import ConfigError, choice, flag, number, plan_networks, value_at
 from susacer_jax.distributions import gaussian_entropy, gaussian_log_prob
 from susacer_jax.networks import MLP, Critic
 
@@ -416,9 +416,6 @@ def plan_ppo(cfg: Any, num_envs: int) -> tuple[PpoConfig, Hyper]:
             f"{num_envs} * {horizon} = {rollout_steps} environment steps"
         )
     hidden_sizes, activation = plan_networks(cfg)
-    mode = value_at(cfg, "algo.value_clip_mode")
-    if mode not in losses.VALUE_CLIP_MODES:
-        raise ConfigError(f"algo.value_clip_mode={mode!r} is not one of: {', '.join(losses.VALUE_CLIP_MODES)}")
     config = PpoConfig(
         num_envs=num_envs,
         horizon=horizon,
@@ -427,7 +424,7 @@ def plan_ppo(cfg: Any, num_envs: int) -> tuple[PpoConfig, Hyper]:
         hidden_sizes=hidden_sizes,
         activation=activation,
         normalize_obs=flag(cfg, "algo.normalize_obs"),
-        value_clip_mode=mode,
+        value_clip_mode=choice(cfg, "algo.value_clip_mode", losses.VALUE_CLIP_MODES),
         value_coef=number(cfg, "algo.value_coef", low=0),
         max_grad_norm=number(cfg, "algo.max_grad_norm", low=0, low_open=True),
         adam_eps=number(cfg, "algo.adam_eps", low=0, low_open=True),
@@ -452,12 +449,6 @@ LR_SCHEDULES = ("constant", "linear")
 def _anneal_rollouts(cfg: Any, rollout_steps: int) -> int:
     """R of ``algo.lr_schedule=linear``: the rollouts of ``total_timesteps``; 0 for a constant learning rate (also
     for a run folder from before the option existed)."""
-    try:
-        schedule = value_at(cfg, "algo.lr_schedule")
-    except ConfigError:
-        return 0
-    if schedule not in LR_SCHEDULES:
-        raise ConfigError(f"algo.lr_schedule={schedule!r} is not one of: {', '.join(LR_SCHEDULES)}")
-    if schedule == "constant":
+    if choice(cfg, "algo.lr_schedule", LR_SCHEDULES, missing="constant") == "constant":
         return 0
     return math.ceil(number(cfg, "total_timesteps", integer=True, low=1) / rollout_steps)
