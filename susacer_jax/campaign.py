@@ -2,6 +2,7 @@
 
     python -m susacer_jax.campaign paper_reduced                  # run or continue configs/campaign/paper_reduced.yaml
     python -m susacer_jax.campaign paper_reduced --stop-after 2h  # advance it for two hours, then stop cleanly
+    python -m susacer_jax.campaign paper_reduced --stop-after 2h --finish-runs  # ... but finish the running runs
     python -m susacer_jax.campaign paper_reduced --status         # each point: done / partial at step s / not started
 
 A campaign file lists grids in order of priority; each grid is experiments x algorithms x seeds at one budget
@@ -13,7 +14,9 @@ those of the short one.
 
 Calling the campaign again continues it: a point whose run has reached its budget is skipped, one that was
 interrupted (killed, crashed, stopped by ``stop_after``) resumes from its newest valid checkpoint, so at most one
-evaluation interval of work is lost. A partial run keeps only its newest checkpoint; a finished one keeps none
+evaluation interval of work is lost. With ``finish_runs`` (``--finish-runs``) the deadline only stops new runs from
+starting: the running ones reach their target, so no run folder is left part-way (a committed run, half extended,
+would no longer be the committed one). A partial run keeps only its newest checkpoint; a finished one keeps none
 (``keep_checkpoints: true`` keeps it). Checkpoints stay out of git (.gitignore); every other file of a run is small
 and is meant to be committed.
 
@@ -49,7 +52,7 @@ REPO = Path(__file__).resolve().parents[1]
 CAMPAIGN_DIR = REPO / "configs" / "campaign"
 RUNNING = "RUNNING"  # a run folder's marker while a campaign process trains it: the pid
 LOG = "train.log"  # each run's console output, appended by every sitting
-CAMPAIGN_KEYS = ("root", "workers", "stop_after", "keep_checkpoints", "overrides", "grids")
+CAMPAIGN_KEYS = ("root", "workers", "stop_after", "finish_runs", "keep_checkpoints", "overrides", "grids")
 GRID_KEYS = ("experiments", "algos", "seeds", "budget", "overrides", "tag")
 
 
@@ -92,6 +95,7 @@ class Campaign:
     root: Path
     workers: int
     stop_after: float | None  # seconds
+    finish_runs: bool  # at stop_after, start no run but let the running ones reach their target
     keep_checkpoints: bool
     points: tuple[Point, ...]
     jobs: tuple[Job, ...]  # in order of priority
@@ -102,10 +106,11 @@ class Campaign:
 
 
 def load(name_or_path: str, *, workers: int | None = None, stop_after: str | float | None = None,
-         root: str | os.PathLike | None = None, compose: Callable[[list[str]], Any] | None = None) -> Campaign:
+         finish_runs: bool | None = None, root: str | os.PathLike | None = None,
+         compose: Callable[[list[str]], Any] | None = None) -> Campaign:
     """The campaign ``configs/campaign/NAME.yaml`` (or a path to a yaml file), checked; keyword arguments override
-    the file's ``workers``, ``stop_after`` and ``root``. ``compose(overrides)`` composes one run's config (default:
-    Hydra's compose API over ``configs/``)."""
+    the file's ``workers``, ``stop_after``, ``finish_runs`` and ``root``. ``compose(overrides)`` composes one run's
+    config (default: Hydra's compose API over ``configs/``)."""
     path = Path(name_or_path)
     if not path.suffix:
         path = CAMPAIGN_DIR / f"{name_or_path}.yaml"
@@ -124,6 +129,9 @@ def load(name_or_path: str, *, workers: int | None = None, stop_after: str | flo
         raise ConfigError(f"campaign.workers={workers!r} must be an integer >= 1 (or null: one per core)")
     stop_after = spec.get("stop_after") if stop_after is None else stop_after
     stop_after = None if stop_after is None else checkpoint.duration_seconds(stop_after, "campaign.stop_after")
+    finish_runs = spec.get("finish_runs", False) if finish_runs is None else finish_runs
+    if not isinstance(finish_runs, bool):
+        raise ConfigError(f"campaign.finish_runs={finish_runs!r} must be true or false")
     keep = spec.get("keep_checkpoints", False)
     if not isinstance(keep, bool):
         raise ConfigError(f"campaign.keep_checkpoints={keep!r} must be true or false")
@@ -153,7 +161,7 @@ def load(name_or_path: str, *, workers: int | None = None, stop_after: str | flo
             jobs.append(Job(points[run_dir], target))
     final = tuple(points.values())
     jobs = [Job(points[j.point.run_dir], j.target) for j in jobs]
-    return Campaign(path.stem, root, workers, stop_after, keep, final, tuple(jobs))
+    return Campaign(path.stem, root, workers, stop_after, finish_runs, keep, final, tuple(jobs))
 
 
 def _overrides(value: Any, field: str) -> tuple[str, ...]:
@@ -352,7 +360,8 @@ def run_job(job: Job, cores: Sequence[int], campaign: Campaign, deadline: float 
     """Train one job in a process pinned to ``cores``; returns its exit code. Its output is appended to LOG."""
     point = job.point
     point.run_dir.mkdir(parents=True, exist_ok=True)
-    command = train_command(job, None if deadline is None else deadline - time.time())
+    stop_at = None if deadline is None or campaign.finish_runs else deadline
+    command = train_command(job, None if stop_at is None else stop_at - time.time())
     env = dict(os.environ)
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         env[var] = str(len(cores))
@@ -391,9 +400,10 @@ def run(campaign: Campaign, log: Callable[[str], Any] = print) -> dict[str, int]
     counts = {"done_before": len(campaign.jobs) - len(pending), "finished": 0, "stopped": 0, "failed": 0}
     busy: set[Path] = set()
     lock = threading.Condition()
+    stopping = "" if deadline is None else (
+        f", {'starting no run' if campaign.finish_runs else 'stopping'} after {campaign.stop_after:.0f} s")
     log(f"campaign {campaign.name}: {len(campaign.jobs)} jobs, {counts['done_before']} done, {len(pending)} to run, "
-        f"{campaign.workers} at a time" + ("" if deadline is None else f", stopping after {campaign.stop_after:.0f} s")
-        + f" | {campaign.root}")
+        f"{campaign.workers} at a time{stopping} | {campaign.root}")
 
     def next_job() -> Job | None:
         with lock:
@@ -515,6 +525,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--status", action="store_true", help="print each point's state and an ETA; run nothing")
     parser.add_argument("--workers", type=int, help="runs at once (default: the file's, else one per core)")
     parser.add_argument("--stop-after", help="stop cleanly at the first checkpoint after this duration (2h, 90m)")
+    parser.add_argument("--finish-runs", action="store_true", default=None,
+                        help="with --stop-after: start no run after it, but let the running ones reach their target "
+                             "(no run folder is left part-way, e.g. a committed run half extended)")
     parser.add_argument("--root", help="results root (default: the file's root, else results/NAME)")
     parser.add_argument("--launcher", choices=("local", "slurm"), default="local",
                         help="local: a pool of pinned processes; slurm: one Slurm job per run (submitit)")
@@ -522,7 +535,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="a submitit parameter for --launcher slurm (slurm_partition=gpu, timeout_min=720, ...)")
     args = parser.parse_args(argv)
     try:
-        campaign = load(args.campaign, workers=args.workers, stop_after=args.stop_after, root=args.root)
+        campaign = load(args.campaign, workers=args.workers, stop_after=args.stop_after,
+                        finish_runs=args.finish_runs, root=args.root)
         if args.status:
             print(status_text(campaign))
             return 0

@@ -99,6 +99,17 @@ def test_stop_after_stops_at_a_checkpoint_and_the_next_call_continues(finished, 
     assert ours.read_text() == (finished.points[0].run_dir / "evaluations.csv").read_text()
 
 
+def test_finish_runs_lets_the_running_run_reach_its_target_and_starts_no_other(finished, tmp_path):
+    """A deadline passed during the first run: with finish_runs it trains to its end; the second seed never starts."""
+    spec = _write(tmp_path / "tiny.yaml", tmp_path / "results")
+    campaign = campaign_lib.load(str(spec), stop_after="1s", finish_runs=True)
+    counts = campaign_lib.run(campaign, log=QUIET)
+    assert counts == {"done_before": 0, "finished": 1, "stopped": 0, "failed": 0}
+    assert [row["state"] for row in campaign_lib.status_rows(campaign)] == ["done", "not started"]
+    ours = campaign.points[0].run_dir / "evaluations.csv"
+    assert ours.read_text() == (finished.points[0].run_dir / "evaluations.csv").read_text()
+
+
 @pytest.mark.parametrize(
     ("grid", "message"),
     [
@@ -126,6 +137,8 @@ def test_campaign_level_values_are_checked(tmp_path):
     spec = _write(tmp_path / "bad.yaml", tmp_path / "results")
     with pytest.raises(ConfigError, match=r"^campaign\.workers=0 must be an integer >= 1"):
         campaign_lib.load(str(spec), workers=0)
+    with pytest.raises(ConfigError, match=r"^campaign\.finish_runs='yes' must be true or false"):
+        campaign_lib.load(str(spec), finish_runs="yes")
     with pytest.raises(ConfigError, match=r"^campaign\.stop_after='soon' must be a positive duration"):
         campaign_lib.load(str(spec), stop_after="soon")
     with pytest.raises(ConfigError, match=r"^campaign 'no_such_campaign' is not a file nor one of: .*paper_reduced"):

@@ -8,6 +8,7 @@
 root: results/paper_reduced
 workers: null             # runs at once; null: one per core, each pinned to its core (docs/benchmarks.md)
 stop_after: null          # a duration (2h, 90m): stop cleanly at each run's next checkpoint after it
+finish_runs: false        # true: after stop_after start no run, but let the running ones reach their target
 keep_checkpoints: false   # a finished run keeps none; a partial one keeps its newest (never committed)
 overrides: [eval.interval=10000, eval.episodes=5]
 grids:

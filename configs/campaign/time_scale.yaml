@@ -8,6 +8,7 @@
 root: results/time_scale
 workers: null
 stop_after: null
+finish_runs: false        # true: after stop_after start no run, but let the running ones reach their target
 keep_checkpoints: false
 overrides: [eval.episodes=5]
 grids:
