@@ -236,8 +236,8 @@ def ours_ppo(env_name: str, backend: str, steps: int, seed: int, lr: float, norm
         f"algo.horizon={PPO_HORIZON}", f"algo.minibatch_size={NUM_ENVS * PPO_HORIZON // PPO_MINIBATCHES}",
         f"algo.epochs={PPO_EPOCHS}", f"algo.lr={lr}", f"algo.gamma={GAMMA}", f"algo.gae_lambda={PPO_LAMBDA}",
         f"algo.clip={PPO_CLIP}", "algo.entropy_coef=0.0", "algo.value_coef=0.5", "algo.max_grad_norm=0.5",
-        "algo.target_kl=null", "algo.value_clip=null", f"algo.normalize_obs={str(normalize).lower()}",
-        "algo.init_log_std=0.0",
+        "algo.target_kl=null", "algo.lr_schedule=constant", "algo.value_clip=null",
+        f"algo.normalize_obs={str(normalize).lower()}", "algo.init_log_std=0.0",
         f"algo.hidden_sizes=[{','.join(map(str, PPO_HIDDEN))}]", "algo.activation=tanh",
     ], report)
 

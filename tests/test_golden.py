@@ -30,7 +30,9 @@ OFF_POLICY = {
     "sussac": ["algo=sussac", "algo.e0=3", "algo.te=1000"],
     "sac": ["algo=sac"],
 }
-PPO = ["algo=ppo", "algo.horizon=8", "algo.minibatch_size=8", "algo.epochs=2", "algo.hidden_sizes=[16,16]"]
+# The stored files were written at a constant step size with no KL stop (PPO's defaults then); kept so.
+PPO = ["algo=ppo", "algo.horizon=8", "algo.minibatch_size=8", "algo.epochs=2", "algo.hidden_sizes=[16,16]",
+       "algo.lr_schedule=constant", "algo.target_kl=null"]
 BRAX = [*TINY]  # inverted_pendulum on Brax's generalized pipeline, 4 envs, 1200 steps
 PYBULLET = [*TINY, "env=hopper", "env.backend=pybullet", "num_envs=2", "env.episode_length=60", "eval.episodes=1",
             "total_timesteps=800"]

@@ -401,7 +401,7 @@ def test_ppo_sweep_point_equals_the_single_run(tmp_path):
 
 def test_linear_lr_schedule_anneals_over_the_budgets_rollouts_and_steps_with_it():
     # PPO_TINY: rollouts of 4 envs x 8 steps = 32 env steps, total_timesteps 256 -> R = 8 rollouts
-    agent, plan = _agent("algo.lr_schedule=linear")
+    agent, plan = _agent("algo.lr_schedule=linear", "algo.target_kl=null")
     assert agent.config.anneal_rollouts == 8
     lr = float(plan.hyper.lr)
     cycle = jax.jit(agent.cycle)
@@ -414,7 +414,7 @@ def test_linear_lr_schedule_anneals_over_the_budgets_rollouts_and_steps_with_it(
     expected = [lr * max(1 - r / 8, 1 / 8) for r in range(10)]  # the last planned rollout and later: lr / 8
     np.testing.assert_allclose(seen, expected, rtol=1e-6)
     # The step really is taken with it: rollout 4 (lr / 2) equals a constant-rate agent's at lr / 2.
-    constant, _ = _agent()
+    constant, _ = _agent("algo.lr_schedule=constant", "algo.target_kl=null")
     assert constant.config.anneal_rollouts == 0
     half = states[4]._replace(hyper=states[4].hyper._replace(lr=jnp.float32(lr / 2)))
     ours, _ = cycle(states[4])

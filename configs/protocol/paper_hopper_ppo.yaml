@@ -7,6 +7,7 @@ horizon: 2048
 minibatch_size: 64
 epochs: 10
 lr: 3.0e-4
+lr_schedule: constant   # SB3's default; the paper names no schedule
 clip: 0.2
 gae_lambda: 0.95
 gamma: 0.99
