@@ -1,0 +1,4 @@
+- seed=0
+- +sweep=tune_steps
+- env=hopper
+- algo.critic_lr=0.001
