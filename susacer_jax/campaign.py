@@ -44,6 +44,7 @@ from typing import Any
 
 import yaml
 
+from susacer_jax import config
 from susacer_jax.config import ConfigError
 from susacer_jax.run import checkpoint
 from susacer_jax.time_scale import env_steps_per_budget_step
@@ -129,12 +130,9 @@ def load(name_or_path: str, *, workers: int | None = None, stop_after: str | flo
         raise ConfigError(f"campaign.workers={workers!r} must be an integer >= 1 (or null: one per core)")
     stop_after = spec.get("stop_after") if stop_after is None else stop_after
     stop_after = None if stop_after is None else checkpoint.duration_seconds(stop_after, "campaign.stop_after")
-    finish_runs = spec.get("finish_runs", False) if finish_runs is None else finish_runs
-    if not isinstance(finish_runs, bool):
-        raise ConfigError(f"campaign.finish_runs={finish_runs!r} must be true or false")
-    keep = spec.get("keep_checkpoints", False)
-    if not isinstance(keep, bool):
-        raise ConfigError(f"campaign.keep_checkpoints={keep!r} must be true or false")
+    switches = {"campaign": {**spec, **({} if finish_runs is None else {"finish_runs": finish_runs})}}
+    finish_runs = config.flag(switches, "campaign.finish_runs", missing=False)
+    keep = config.flag(switches, "campaign.keep_checkpoints", missing=False)
     root = Path(root if root is not None else spec.get("root") or f"results/{path.stem}")
     if not root.is_absolute():
         root = REPO / root
@@ -360,8 +358,8 @@ def run_job(job: Job, cores: Sequence[int], campaign: Campaign, deadline: float 
     """Train one job in a process pinned to ``cores``; returns its exit code. Its output is appended to LOG."""
     point = job.point
     point.run_dir.mkdir(parents=True, exist_ok=True)
-    stop_at = None if deadline is None or campaign.finish_runs else deadline
-    command = train_command(job, None if stop_at is None else stop_at - time.time())
+    stop_s = None if deadline is None or campaign.finish_runs else deadline - time.time()
+    command = train_command(job, stop_s)
     env = dict(os.environ)
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         env[var] = str(len(cores))
