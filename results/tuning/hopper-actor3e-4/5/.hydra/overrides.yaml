@@ -1,0 +1,5 @@
+- seed=2
+- +sweep=tune_steps
+- env=hopper
+- algo.actor_lr=0.0003
+- algo.critic_lr=0.001
