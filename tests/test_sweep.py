@@ -1,4 +1,5 @@
-"""Sweeps as one vmapped program (susacer_jax.sweep), its Hydra launcher, the device mesh, submitit, the ablation.
+"""Sweeps as one vmapped program (susacer_jax.sweep), its Hydra launcher, the device mesh, submitit, the ablation,
+and the files in configs/sweep/.
 
 Compile cost dominates here (each distinct program takes ~30-60 s to compile on 2 busy CPU cores, a few seconds
 from JAX's persistent cache), so the tests share one 3-point sweep and one single run (module fixture), compile
@@ -29,11 +30,13 @@ import pytest
 import yaml
 from conftest import CONFIG_DIR, TINY, compose_config, counting_traces
 from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
 
 from susacer_jax import report, sweep
 from susacer_jax.config import ConfigError
 from susacer_jax.run import checkpoint
 from susacer_jax.run.loop import train
+from susacer_jax.run.plan import plan_run
 
 REPO = Path(__file__).resolve().parents[1]
 POINTS = [("0", "2"), ("1", "4"), ("2", "2")]  # (seed, algo.e0); the single run is POINTS[1]
@@ -267,6 +270,37 @@ def test_slurm_launcher_config_composes():
         launcher = compose("config", overrides=["hydra/launcher=slurm"], return_hydra_config=True).hydra.launcher
     assert launcher._target_.endswith("SlurmLauncher")
     assert (launcher.gpus_per_node, launcher.timeout_min, launcher.max_num_timeout) == (1, 720, 0)
+
+
+# Every file in configs/sweep/, with the overrides its header's commands give (beside env=hopper).
+SWEEP_FILES = {
+    "default": [],
+    "ablation": [],
+    "tune_inputs": [],
+    "tune_steps": [],
+    "tune_schedule": [],
+    "tune_ppo": ["algo=ppo"],
+}
+
+
+def test_every_sweep_file_is_checked():
+    assert {path.stem for path in (Path(CONFIG_DIR) / "sweep").glob("*.yaml")} == set(SWEEP_FILES)
+
+
+@pytest.mark.parametrize("name", sorted(SWEEP_FILES))
+def test_a_sweep_file_composes_and_sweeps_real_keys(name):
+    """A misspelt key in a sweep's grid (``algo.eo: 1,4``) would add a key that no run reads, so each swept key must
+    exist in the composed config and every one of its values must give a config that plan_run accepts."""
+    overrides = [f"+sweep={name}", "env=hopper", *SWEEP_FILES[name]]
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        cfg = compose("config", overrides=overrides, return_hydra_config=True)
+        grid = dict(cfg.hydra.sweeper.params or {})
+        for key, values in grid.items():
+            assert OmegaConf.select(cfg, key, default="absent") != "absent", f"{name}: {key} is no config key"
+            for value in str(values).split(","):
+                plan_run(compose("config", overrides=[*overrides, f"{key}={value}"]))
+    if name != "default":
+        assert "seed" in grid, f"{name} sweeps no seeds"
 
 
 # --- the ablation report
