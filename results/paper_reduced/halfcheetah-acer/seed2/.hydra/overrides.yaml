@@ -1,9 +1,5 @@
-- experiment=paper_halfcheetah
-- algo=acer
-- seed=2
-- total_timesteps=100000
-- eval.interval=10000
-- eval.episodes=5
+- resume=/work/main/results/paper_reduced/halfcheetah-acer/seed2
+- total_timesteps=300000
 - checkpoint.keep=1
 - logger.progress=false
-- checkpoint.stop_after=6321
+- checkpoint.stop_after=null
