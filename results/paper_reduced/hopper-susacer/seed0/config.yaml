@@ -30,9 +30,9 @@ checkpoint:
   every: 1
   keep: 1
   replay: true
-  stop_after: 8700
+  stop_after: null
 num_envs: 1
-total_timesteps: 100000
+total_timesteps: 300000
 seed: 0
 resume: /work/main/results/paper_reduced/hopper-susacer/seed0
 eval:

@@ -2,6 +2,7 @@ env:
   name: ant
   backend: null
   episode_length: 1000
+  time_scale: 1
 algo:
   name: susacer
   e0: 4.0
@@ -18,6 +19,7 @@ algo:
   b: 3.0
   gamma: 0.99
   bound_penalty: 0.1
+  normalize_obs: false
   hidden_sizes:
   - 256
   - 256
@@ -30,11 +32,16 @@ checkpoint:
   every: 1
   keep: 1
   replay: true
-  stop_after: 8700
+  stop_after: null
 num_envs: 64
-total_timesteps: 100000
+total_timesteps: 300000
 seed: 0
 resume: /work/main/results/paper_reduced/hopper-susacer/seed0
 eval:
   interval: 30000
   episodes: 5
+keep_in_seconds:
+  budget: true
+  schedule: true
+  horizon: true
+  updates: true

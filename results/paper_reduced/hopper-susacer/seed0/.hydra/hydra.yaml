@@ -113,14 +113,14 @@ hydra:
     - hydra.mode=RUN
     task:
     - resume=/work/main/results/paper_reduced/hopper-susacer/seed0
-    - total_timesteps=100000
+    - total_timesteps=300000
     - checkpoint.keep=1
     - logger.progress=false
-    - checkpoint.stop_after=8700
+    - checkpoint.stop_after=null
   job:
     name: train
     chdir: false
-    override_dirname: checkpoint.keep=1,checkpoint.stop_after=8700,logger.progress=false,resume=/work/main/results/paper_reduced/hopper-susacer/seed0,total_timesteps=100000
+    override_dirname: checkpoint.keep=1,checkpoint.stop_after=null,logger.progress=false,resume=/work/main/results/paper_reduced/hopper-susacer/seed0,total_timesteps=300000
     id: ???
     num: ???
     config_name: config

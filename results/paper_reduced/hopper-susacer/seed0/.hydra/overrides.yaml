@@ -1,5 +1,5 @@
 - resume=/work/main/results/paper_reduced/hopper-susacer/seed0
-- total_timesteps=100000
+- total_timesteps=300000
 - checkpoint.keep=1
 - logger.progress=false
-- checkpoint.stop_after=8700
+- checkpoint.stop_after=null
