@@ -1,0 +1,4 @@
+- seed=1
+- algo.e0=4
+- +sweep=tune_schedule
+- env=hopper

@@ -1,0 +1,4 @@
+- seed=2
+- algo.e0=1
+- +sweep=tune_schedule
+- env=hopper
