@@ -24,9 +24,12 @@ def value_at(cfg: Any, path: str) -> Any:
     return node
 
 
-def number(cfg, path, *, integer=False, low=None, low_open=False, high=None) -> float:
-    """The number at ``path``, checked: an integer if asked, finite, >= low (> low if low_open), <= high."""
-    value = value_at(cfg, path)
+def number(cfg, path, *, integer=False, low=None, low_open=False, high=None, missing=None) -> float:
+    """The number at ``path``, checked: an integer if asked, finite, >= low (> low if low_open), <= high;
+    ``missing`` (if given) where the config lacks it (see ``_setting``)."""
+    value, found = _setting(cfg, path, missing)
+    if not found:
+        return value
     kind = "an integer" if integer else "a number"
     if isinstance(value, bool) or not isinstance(value, int | float) or (integer and float(value) != int(value)):
         raise ConfigError(f"{path}={value!r} must be {kind}")

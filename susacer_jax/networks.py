@@ -3,10 +3,13 @@
 The authors' released code initialises every layer, output layers included, with a standard-normal kernel whose
 incoming weight vector for each output unit is rescaled to unit L2 norm, and zero biases (docs/algorithm.md,
 "Choices where the paper is silent or the released code differs").
+SusACER's actor can scale its output layer's normc kernel down (``Scaled``, ``algo.actor_output_scale``): with the
+unit norm its first mean actions are of order 1, while a small scale starts it near the zero action, as PPO does.
 PPO uses Stable-Baselines3's initialisation instead (``kernel_init``/``output_init``): orthogonal kernels with gain
 sqrt(2) in the hidden layers and a gain of 0.01 (policy mean) or 1 (value) at the output.
 """
 
+import dataclasses
 from collections.abc import Callable, Sequence
 
 import flax.linen as nn
@@ -20,6 +23,18 @@ def normc_init(key: jax.Array, shape: Sequence[int], dtype=jnp.float32) -> jax.A
     """Standard-normal kernel [fan_in, fan_out] with every output unit's incoming weights scaled to unit norm."""
     kernel = jax.random.normal(key, shape, dtype)
     return kernel / jnp.sqrt(jnp.sum(kernel**2, axis=0, keepdims=True))
+
+
+@dataclasses.dataclass(frozen=True)
+class Scaled:
+    """The initialiser ``init`` with its kernels multiplied by ``scale`` (a scale of 1 gives ``init``'s numbers).
+    A frozen dataclass rather than a closure: two equal settings give equal (and equally hashed) networks."""
+
+    init: Callable
+    scale: float
+
+    def __call__(self, key: jax.Array, shape: Sequence[int], dtype=jnp.float32) -> jax.Array:
+        return self.scale * self.init(key, shape, dtype)
 
 
 class MLP(nn.Module):

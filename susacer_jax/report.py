@@ -320,17 +320,36 @@ SETTING_KEYS = ("num_envs",)
 SETTING_ALGO_EXCLUDED = ("name", "e0", "te")
 
 
+ALGO_CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs" / "algo"
+
+
+@functools.cache
+def algo_defaults(name: str) -> dict:
+    """``configs/algo/<name>.yaml`` with the files its defaults list names merged under it ({} for no such file)."""
+    path = ALGO_CONFIG_DIR / f"{name}.yaml"
+    if not path.is_file():
+        return {}
+    node = yaml.safe_load(path.read_text()) or {}
+    merged: dict = {}
+    for entry in node.pop("defaults", None) or []:
+        if isinstance(entry, str) and entry != "_self_":
+            merged |= algo_defaults(entry)
+    return merged | node
+
+
 def _settings_of(run: Run) -> dict[str, str]:
-    """The run's setting keys as they would be written on the command line (true, [256, 256], 0.25)."""
-    algo = run.config.get("algo") or {}
+    """The run's setting keys as they would be written on the command line (true, [256, 256], 0.25). An algo.*
+    key that the run's config lacks takes today's default: a run folder from before an option existed ran as the
+    option's default does (every option is added that way), so it groups with the runs at that default."""
+    algo = {**algo_defaults(str(run.algo)), **(run.config.get("algo") or {})}
     found = {f"algo.{k}": v for k, v in algo.items() if k not in SETTING_ALGO_EXCLUDED}
     found |= {k: run.config[k] for k in SETTING_KEYS if k in run.config}
     return {k: json.dumps(v) if isinstance(v, bool | list | type(None)) else str(v) for k, v in found.items()}
 
 
 def _varying_settings(runs: Sequence[Run]) -> list[str]:
-    """The setting keys that every run has and not all with one value (a key added to the config later, absent
-    from older run folders, is left out rather than splitting runs that ran alike)."""
+    """The setting keys that every run has and not all with one value (a key outside today's algo defaults that
+    only some run folders have is left out rather than splitting runs that may have run alike)."""
     settings = [_settings_of(run) for run in runs]
     common = set.intersection(*(set(s) for s in settings))
     return sorted(k for k in common if len({s[k] for s in settings}) > 1)

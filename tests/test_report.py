@@ -401,6 +401,25 @@ def test_y_draws_an_env_column_and_names_a_missing_one(tmp_path, capsys):
     assert report.main([str(root), "--out", str(out), "--y", "env_x_velocity", "--page", str(tmp_path / "p.md")]) == 2
 
 
+def test_a_run_folder_from_before_an_option_groups_with_the_options_default(tmp_path):
+    """A sweep of a key added later (actor_output_scale) beside older runs that lack it: the older runs ran as the
+    default (1.0) does, so they are that point's group; the new points are groups of their own."""
+    root = tmp_path / "sweep"
+    for seed in (0, 1):
+        make_run(root / f"old{seed}", backend="spring", algo="susacer", e0=4, te=30000, seed=seed,
+                 returns=ACER[seed], algo_settings={"actor_lr": 1e-4})
+        for scale in (0.01, 0.1):
+            make_run(root / f"s{scale}-{seed}", backend="spring", algo="susacer", e0=4, te=30000, seed=seed,
+                     returns=SUSACER[seed], algo_settings={"actor_lr": 1e-4, "actor_output_scale": scale})
+    groups = report.group_runs(report.load_run(p) for p in report.find_runs([root]))
+    settings = {key.setting: sorted(run.path.name for run in runs) for key, runs in groups.items()}
+    assert settings == {"algo.actor_output_scale=0.01": ["s0.01-0", "s0.01-1"],
+                        "algo.actor_output_scale=0.1": ["s0.1-0", "s0.1-1"],
+                        "algo.actor_output_scale=1.0": ["old0", "old1"]}
+    assert report.algo_defaults("acer")["e0"] == 1.0  # acer.yaml over the susacer.yaml it names as its default
+    assert report.algo_defaults("acer")["actor_output_scale"] == 1.0 and report.algo_defaults("nonesuch") == {}
+
+
 def test_a_sweeps_points_are_groups_of_their_own_and_older_runs_do_not_split(tmp_path):
     root = tmp_path / "sweep"
     for seed in (0, 1):

@@ -279,6 +279,7 @@ SWEEP_FILES = {
     "tune_inputs": [],
     "tune_steps": [],
     "tune_schedule": [],
+    "tune_network": [],
     "tune_ppo": ["algo=ppo"],
 }
 

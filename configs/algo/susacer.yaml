@@ -16,6 +16,7 @@ b: 3.0                  # soft truncation of importance weights, b * tanh(x / b)
 gamma: 0.99
 bound_penalty: 0.1      # coefficient of sum_k max(0, |mu_k| - 1)^2 (released code; not in the paper)
 normalize_obs: false    # standardise the networks' inputs by running observation statistics (not in the paper)
+actor_output_scale: 1.0  # the actor's output kernel is normc times this (1: the released code; 0.01: near-zero first actions)
 hidden_sizes: [256, 256]
 activation: tanh
 adam_eps: 1.0e-7

@@ -26,7 +26,7 @@ from susacer_jax.algos import off_policy
 from susacer_jax.algos.common import swept_arrays
 from susacer_jax.config import flag, number, plan_networks, plan_replay, plan_schedule, value_at
 from susacer_jax.distributions import gaussian_log_prob
-from susacer_jax.networks import MLP, Critic
+from susacer_jax.networks import MLP, Critic, Scaled, normc_init
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,6 +44,7 @@ class AcerConfig:
     adam_eps: float = 1e-7  # the released code's Keras Adam default
     scale_std: bool = True  # sigma_0 / sqrt(min(E, L_max)) as the paper; False keeps sigma_0 (the released code)
     normalize_obs: bool = False  # standardise the networks' inputs by running statistics (not in the paper)
+    actor_output_scale: float = 1.0  # the actor's output kernel is normc times this (1: the released code)
 
 
 class Hyper(NamedTuple):
@@ -310,7 +311,8 @@ def make_acer(env: VecEnv, config: AcerConfig) -> Acer:
     return Acer(
         env=env,
         config=config,
-        actor=MLP(config.hidden_sizes, env.action_size, config.activation),
+        actor=MLP(config.hidden_sizes, env.action_size, config.activation,
+                  output_init=Scaled(normc_init, config.actor_output_scale)),
         critic=Critic(config.hidden_sizes, config.activation),
         optimizer=optax.scale_by_adam(b1=0.9, b2=0.999, eps=config.adam_eps),
     )
@@ -341,6 +343,7 @@ def plan_acer(cfg: Any, num_envs: int) -> tuple[AcerConfig, Hyper]:
         scale_std=bool(value_at(cfg, "algo.scale_std")),
         # A run folder from before the option existed ran without it.
         normalize_obs=flag(cfg, "algo.normalize_obs", missing=False),
+        actor_output_scale=number(cfg, "algo.actor_output_scale", low=0, low_open=True, missing=1.0),
     )
     return config, hyper
 
