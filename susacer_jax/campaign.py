@@ -264,17 +264,26 @@ class PointState:
     finished: bool  # summary.json is there: the run ended at ``step``
     running: bool  # a campaign process is training it now
     steps_per_s: float | None  # its training rate so far (train_s of metrics.csv), if it trained a chunk
+    checkpoint: int | None = None  # the step of its newest valid checkpoint, if it has one
+
+    def resumes_from(self, target: int) -> int:
+        """The env step that training towards ``target`` starts from: a run that ended below it continues from its
+        checkpoint, and one whose checkpoint is gone (a fresh clone keeps none) trains again from step 0."""
+        if self.finished and self.step < target:
+            return self.checkpoint or 0
+        return self.step
 
 
 def point_state(point: Point) -> PointState:
     run_dir = point.run_dir
     summary = _read_json(run_dir / "summary.json")
     saved = [s for s, path in checkpoint.checkpoint_steps(run_dir) if (path / checkpoint.MANIFEST).is_file()]
+    newest = saved[0] if saved else None
     if summary is not None and "env_steps" in summary:
         step, finished = int(summary["env_steps"]), True
     else:
-        step, finished = (saved[0] if saved else 0), False
-    return PointState(step, finished, _running(run_dir), _rate(run_dir))
+        step, finished = (newest or 0), False
+    return PointState(step, finished, _running(run_dir), _rate(run_dir), newest)
 
 
 def _read_json(path: Path) -> dict | None:
@@ -455,12 +464,14 @@ def status_rows(campaign: Campaign) -> list[dict]:
             word = f"running, at step {state.step}"
         elif state.finished and state.step >= point.env_steps:
             word = "done"
+        elif state.finished and not state.checkpoint:
+            word = f"ended at {state.step}, no checkpoint"  # an extension trains again from step 0
         elif state.step > 0:
             word = f"partial at step {state.step}"
         else:
             word = "not started"
-        rows.append({"point": point.name, "state": word, "step": state.step, "budget": point.env_steps,
-                     "steps_per_s": state.steps_per_s})
+        rows.append({"point": point.name, "state": word, "step": state.resumes_from(point.env_steps),
+                     "budget": point.env_steps, "steps_per_s": state.steps_per_s})
     return rows
 
 
@@ -476,7 +487,7 @@ def status_text(campaign: Campaign) -> str:
         left = r["budget"] - r["step"] if r["state"] != "done" else 0
         remaining_s += left / step_rate if step_rate else math.nan
         rate_text = f"{r['steps_per_s']:.0f} env steps/s" if r["steps_per_s"] else ""
-        lines.append(f"  {r['point']:<{width}}  {r['state']:<28} budget {r['budget']:>9}  {rate_text}")
+        lines.append(f"  {r['point']:<{width}}  {r['state']:<31} budget {r['budget']:>9}  {rate_text}")
     done = sum(r["state"] == "done" for r in rows)
     if math.isnan(remaining_s):
         eta = "unknown (no run has trained a chunk yet)"

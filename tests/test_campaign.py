@@ -56,6 +56,20 @@ def test_a_finished_campaign_runs_nothing_again_and_keeps_no_checkpoint(finished
     assert text.count(" done ") == 2 and "2 of 2 points done" in text
 
 
+def test_status_says_an_extended_run_without_its_checkpoint_trains_again_from_zero(finished, tmp_path):
+    """A fresh clone holds a finished run's files but no checkpoint: a larger budget trains it again from step 0,
+    and --status and its ETA say so rather than counting from the step it ended at."""
+    spec = _write(tmp_path / "longer.yaml", finished.root, budget=1600)
+    rows = campaign_lib.status_rows(campaign_lib.load(str(spec)))
+    assert [row["state"] for row in rows] == ["ended at 1200, no checkpoint"] * 2
+    assert [row["step"] for row in rows] == [0, 0]
+    state = campaign_lib.point_state(finished.points[0])
+    assert state.finished and state.checkpoint is None
+    assert state.resumes_from(1200) == 1200 and state.resumes_from(1600) == 0
+    with_checkpoint = campaign_lib.PointState(1200, True, False, None, checkpoint=1200)
+    assert with_checkpoint.resumes_from(1600) == 1200
+
+
 @pytest.mark.slow  # a long system test: .ci/run runs it after the default test command
 def test_a_sigkilled_campaign_continues_to_the_same_evaluations(finished, tmp_path):
     spec = _write(tmp_path / "tiny.yaml", tmp_path / "results")
