@@ -1,9 +1,5 @@
-- experiment=paper_hopper
-- algo=susacer
-- seed=1
-- total_timesteps=100000
-- eval.interval=10000
-- eval.episodes=5
+- resume=/work/main/results/paper_reduced/hopper-susacer/seed1
+- total_timesteps=300000
 - checkpoint.keep=1
 - logger.progress=false
-- checkpoint.stop_after=6761
+- checkpoint.stop_after=null
