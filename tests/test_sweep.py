@@ -280,6 +280,7 @@ SWEEP_FILES = {
     "tune_steps": [],
     "tune_schedule": [],
     "tune_network": [],
+    "tune_discount": [],
     "tune_ppo": ["algo=ppo"],
 }
 

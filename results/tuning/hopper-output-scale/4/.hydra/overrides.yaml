@@ -1,0 +1,4 @@
+- seed=2
+- algo.actor_output_scale=0.01
+- +sweep=tune_network
+- env=hopper
