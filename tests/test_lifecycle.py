@@ -24,7 +24,7 @@ from conftest import TINY, compose_config
 from susacer_jax.config import ConfigError
 from susacer_jax.run import checkpoint
 from susacer_jax.run import loop as train_module
-from susacer_jax.run.logger import RunLogger
+from susacer_jax.run.logger import RunLogger, sweep_line
 from susacer_jax.run.policy import evaluate_run
 from susacer_jax.run.viewer import render_run
 
@@ -282,6 +282,16 @@ def test_progress_is_a_bar_on_a_terminal_and_plain_lines_otherwise(tmp_path):
     bar.close()
     assert len(lines) == 1  # the bar replaced the plain lines
     assert "400/1200" in terminal.getvalue() and "eval 12.50" in terminal.getvalue()
+
+
+def test_a_sweeps_line_gives_the_points_mean_return_its_range_and_mean_forward_velocity():
+    rows = [{"return_mean": 100.0, "env_x_velocity": 1.0}, {"return_mean": 400.0, "env_x_velocity": 2.5},
+            {"return_mean": 250.0, "env_x_velocity": -0.5}]
+    line = sweep_line(30000, 90000, 3000.0, 20.0, rows)
+    assert line == ("step     30000/90000 |     3000 steps/s over 3 points | ETA 0:00:20 | eval mean    250.00 "
+                    "(min 100.00, max 400.00, x vel 1.00)")
+    # a velocity that not every point's row has (another env) is left out rather than averaged over some points
+    assert sweep_line(30000, 90000, 3000.0, 20.0, [rows[0], {"return_mean": 50.0}]).endswith("max 100.00)")
 
 
 def test_evaluate_reproduces_the_runs_last_evaluation(reference_run):

@@ -12,6 +12,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 TENSORBOARD_FOLDER = "tensorboard"
 
 
@@ -29,6 +31,17 @@ def progress_line(step: int, total: int, steps_per_s: float, eta_s: float, evalu
         f"eval {evaluation['return_mean']:9.2f} ± {evaluation['return_std']:.2f} "
         f"(len {evaluation['episode_length_mean']:.0f}{motion(evaluation)}){hold} | updates {updates}"
     )
+
+
+def sweep_line(step: int, total: int, steps_per_s: float, eta_s: float, evaluations: list[dict]) -> str:
+    """The progress line of a sweep's evaluation interval: the points' mean return, its range, and the mean of the
+    motion column (``motion``) where the rows have it. ``steps_per_s`` counts every point's steps."""
+    returns = [row["return_mean"] for row in evaluations]
+    moving = {column: float(np.mean([row[column] for row in evaluations])) for column, _ in MOTION_COLUMNS
+              if all(column in row for row in evaluations)}
+    return (f"step {step:>9d}/{total} | {steps_per_s:8.0f} steps/s over {len(evaluations)} points | ETA "
+            f"{format_duration(eta_s)} | eval mean {np.mean(returns):9.2f} (min {np.min(returns):.2f}, max "
+            f"{np.max(returns):.2f}{motion(moving)})")
 
 
 # What tells walking from standing in an evaluation row, by env: the forward velocity (Brax), or the reward for

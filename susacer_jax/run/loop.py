@@ -22,7 +22,7 @@ from susacer_jax.replay import buffer_note
 from susacer_jax.run import checkpoint
 from susacer_jax.run.evaluation import make_evaluator
 from susacer_jax.run.folder import RunFolder, resolved_config
-from susacer_jax.run.logger import RunLogger, format_duration
+from susacer_jax.run.logger import RunLogger, format_duration, sweep_line
 from susacer_jax.run.plan import RunPlan, build_agent, make_env, plan_run
 from susacer_jax.run.provenance import provenance
 
@@ -246,10 +246,8 @@ def run_program(program: Program, cfgs: Sequence[DictConfig], run_dirs: Sequence
                 run_logs[i].evaluation(step, evaluations[i], metrics_rows[i], steps_per_s=done_here / train_here,
                                        eta_s=eta, updates=updates)
             if not single and cfg.logger.progress:
-                returns = [evaluations[i]["return_mean"] for i in sorted(live)]
-                log(f"step {step:>9d}/{plan.env_steps} | {len(live) * done_here / train_here:8.0f} steps/s over "
-                    f"{len(live)} points | ETA {format_duration(eta)} | eval mean {np.mean(returns):9.2f} (min "
-                    f"{np.min(returns):.2f}, max {np.max(returns):.2f})")
+                log(sweep_line(step, plan.env_steps, len(live) * done_here / train_here, eta,
+                               [evaluations[i] for i in sorted(live)]))
             if progress_fn is not None:
                 progress_fn(step, {**metrics_rows[0], **evaluations[0]})
         if first_chunk > plan.num_chunks:
