@@ -1,0 +1,4 @@
+- seed=2
+- algo.gamma=0.995
+- +sweep=tune_discount
+- env=hopper
