@@ -1,9 +1,5 @@
-- experiment=paper_hopper
-- algo=susacer
-- seed=2
-- total_timesteps=100000
-- eval.interval=10000
-- eval.episodes=5
+- resume=/work/main/results/paper_reduced/hopper-susacer/seed2
+- total_timesteps=300000
 - checkpoint.keep=1
 - logger.progress=false
-- checkpoint.stop_after=4981
+- checkpoint.stop_after=null
