@@ -460,17 +460,18 @@ def status_rows(campaign: Campaign) -> list[dict]:
     rows = []
     for point in campaign.points:
         state = point_state(point)
+        start = state.resumes_from(point.env_steps)
         if state.running:
             word = f"running, at step {state.step}"
         elif state.finished and state.step >= point.env_steps:
             word = "done"
-        elif state.finished and not state.checkpoint:
+        elif state.finished and start == 0:
             word = f"ended at {state.step}, no checkpoint"  # an extension trains again from step 0
         elif state.step > 0:
             word = f"partial at step {state.step}"
         else:
             word = "not started"
-        rows.append({"point": point.name, "state": word, "step": state.resumes_from(point.env_steps),
+        rows.append({"point": point.name, "state": word, "step": start,
                      "budget": point.env_steps, "steps_per_s": state.steps_per_s})
     return rows
 
