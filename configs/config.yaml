@@ -4,6 +4,9 @@
 defaults:
   - env: ant
   - algo: susacer
+  # The algorithm's settings tuned for the chosen env (configs/tuned/<env>_<algo>.yaml), if it has them; experiments
+  # and the tuning sweeps leave them out (override /tuned@algo: null).
+  - optional tuned@algo: ${env}_${algo}
   - logger: default
   - checkpoint: default
   - _self_

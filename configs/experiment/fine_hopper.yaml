@@ -6,6 +6,7 @@
 # algo=susacer takes protocol/fine_hopper_susacer.yaml.
 defaults:
   - override /env: hopper
+  - override /tuned@algo: null   # a fixed protocol: no per-env tuned defaults
 
 num_envs: 4
 total_timesteps: 200000

@@ -6,6 +6,7 @@
 # ACER row.
 defaults:
   - override /env: ant
+  - override /tuned@algo: null   # a fixed protocol: no per-env tuned defaults
 
 env:
   backend: pybullet

@@ -6,6 +6,7 @@
 # ACER row.
 defaults:
   - override /env: walker2d
+  - override /tuned@algo: null   # a fixed protocol: no per-env tuned defaults
 
 env:
   backend: pybullet
