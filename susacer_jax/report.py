@@ -838,14 +838,35 @@ def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *,
     command = (f"python -m susacer_jax.report {source}" + "".join(f" --budget {b}" for b in budgets_given)
                + (" --x seconds" if x == "seconds" else "") + (f" --page {page}" if page else ""))
     intro = ["# Results", "", f"Written by `{command}` from the run folders under `{source}`; do not edit it by "
-             "hand.", "", STATISTICS_NOTE, "Each table counts only the runs that reached its budget; a run "
+             "hand, except a reading between the reading markers, which the report keeps.", "", STATISTICS_NOTE,
+             "Each table counts only the runs that reached its budget; a run "
              "extended past a budget counts there with its first evaluations, which are those of the shorter run.",
              ""]
-    text = "\n".join([*intro, *sections]).rstrip("\n") + "\n"
+    reading = kept_reading(Path(page)) if page is not None else []
+    text = "\n".join([*intro, *reading, *sections]).rstrip("\n") + "\n"
     written["results.md"] = write_atomic(out / "results.md", text)
     if page is not None:
         written[str(page)] = write_atomic(Path(page), text)
     return written
+
+
+READING_START, READING_END = "<!-- reading: written by hand, kept by the report -->", "<!-- /reading -->"
+
+
+def kept_reading(page: Path) -> list[str]:
+    """The hand-written reading of an existing results page: the lines from READING_START to READING_END, kept
+    verbatim (markers included) when the page is written again, so the tables regenerate beneath their prose.
+    Empty if the page or the block does not exist; a block opened and not closed is an error, not dropped."""
+    if not page.is_file():
+        return []
+    lines = page.read_text().splitlines()
+    if READING_START not in lines:
+        return []
+    start = lines.index(READING_START)
+    if READING_END not in lines[start:]:
+        raise ReportError(f"{page}: '{READING_START}' has no closing '{READING_END}'")
+    end = start + lines[start:].index(READING_END)
+    return [*lines[start:end + 1], ""]
 
 
 # --- time scales (env.time_scale): the same task at k times finer control

@@ -442,3 +442,27 @@ def test_a_sweeps_points_are_groups_of_their_own_and_older_runs_do_not_split(tmp
     assert rows["susacer E0=4 T_E=30000 algo.normalize_obs=false"]["final_mean"] == (1200 + 1600) / 2
     table = "\n".join(report.results_table(list(rows.values())))
     assert "| setting |" in table and "algo.normalize_obs=true" in table
+
+
+def test_results_page_keeps_its_hand_written_reading(tmp_path):
+    root = tmp_path / "results" / "paper_reduced"
+    for seed in (0, 1):
+        make_run(root / "hopper-acer" / f"seed{seed}", algo="acer", seed=seed, steps=[0, 100_000],
+                 returns=[0, 500 + 100 * seed], total=100_000)
+    page = tmp_path / "docs" / "results.md"
+    args = [str(root), "--out", str(tmp_path / "out"), "--page", str(page)]
+    assert report.main(args) == 0
+    assert report.READING_START not in page.read_text()  # a page without a reading gets none
+    reading = [report.READING_START, "", "ACER reaches 550 on hopper.", "", report.READING_END]
+    text = page.read_text().replace("## At 100,000", "\n".join([*reading, "", "stale prose", "", "## At 100,000"]))
+    page.write_text(text)
+    assert report.main(args) == 0
+    lines = page.read_text().splitlines()
+    start = lines.index(report.READING_START)
+    assert lines[start:start + 5] == reading  # kept verbatim, before the tables
+    assert "stale prose" not in lines  # everything outside the markers is regenerated
+    assert lines.index("## At 100,000 env steps") > start
+    assert "| 550 ± 50 |" in page.read_text()
+    page.write_text(page.read_text().replace(report.READING_END, ""))  # opened and not closed: one line, no page
+    before = page.read_text()
+    assert report.main(args) == 2 and page.read_text() == before
