@@ -281,6 +281,7 @@ SWEEP_FILES = {
     "tune_schedule": [],
     "tune_network": [],
     "tune_discount": [],
+    "tune_discount_ant": [],
     "tune_ppo": ["algo=ppo"],
 }
 
