@@ -22,18 +22,24 @@ def cpu_description() -> str:
     return f"{fields.get('model name', 'unknown')}, {cores} cores, {'/'.join(extensions) or 'no avx2'}"
 
 
-def code_version() -> str:
-    """The checkout's commit (short hash), with "-dirty" when tracked files differ from it; "unknown" outside git.
+# What makes a run's numbers: a change here marks the run "-dirty". Results, docs, tests and benchmarks do not: a
+# campaign's own run folders are tracked files that change while it runs, and a docs edit beside it changes nothing.
+CODE_PATHS = ("susacer_jax", "envs", "hydra_plugins", "configs", "pyproject.toml")
+
+
+def code_version(repo: Path = REPO) -> str:
+    """The checkout's commit (short hash), with "-dirty" when the code (CODE_PATHS: tracked changes and new files)
+    differs from it; "unknown" outside git.
 
     A dirty tree is common while a long campaign runs beside development: the golden runs (tests/test_golden.py)
     are what keep such runs' numbers those of the commit."""
     def git(*args: str) -> str:
-        return subprocess.run(["git", "-C", str(REPO), *args], capture_output=True, text=True, timeout=30,
+        return subprocess.run(["git", "-C", str(repo), *args], capture_output=True, text=True, timeout=30,
                               check=True).stdout.strip()
 
     try:
         commit = git("rev-parse", "--short=10", "HEAD")
-        dirty = bool(git("status", "--porcelain", "--untracked-files=no"))
+        dirty = bool(git("status", "--porcelain", "--untracked-files=normal", "--", *CODE_PATHS))
     except (OSError, subprocess.SubprocessError):
         return "unknown"
     return commit + ("-dirty" if dirty else "")
