@@ -30,11 +30,11 @@ checkpoint:
   every: 1
   keep: 1
   replay: true
-  stop_after: 4153
+  stop_after: null
 num_envs: 1
-total_timesteps: 100000
+total_timesteps: 300000
 seed: 2
-resume: null
+resume: /work/main/results/paper_reduced/hopper-acer/seed2
 eval:
   interval: 10000
   episodes: 5

@@ -1,23 +1,26 @@
 env:
-  name: hopper
-  backend: pybullet
+  name: ant
+  backend: null
   episode_length: 1000
+  time_scale: 1
 algo:
-  name: acer
-  e0: 1.0
-  te: 0
+  name: susacer
+  e0: 4.0
+  te: 30000
   'n': 4
   batch_size: 256
   buffer_size: 1000000
   learning_starts: 10000
-  updates_per_step: 1.0
-  actor_lr: 3.0e-05
-  critic_lr: 0.0001
+  updates_per_step: 0.0625
+  actor_lr: 0.0001
+  critic_lr: 0.0003
   sigma0: 0.4
   scale_std: true
   b: 3.0
   gamma: 0.99
   bound_penalty: 0.1
+  normalize_obs: false
+  actor_output_scale: 1.0
   hidden_sizes:
   - 256
   - 256
@@ -30,11 +33,16 @@ checkpoint:
   every: 1
   keep: 1
   replay: true
-  stop_after: 4153
-num_envs: 1
-total_timesteps: 100000
-seed: 2
-resume: null
+  stop_after: null
+num_envs: 64
+total_timesteps: 300000
+seed: 0
+resume: /work/main/results/paper_reduced/hopper-acer/seed2
 eval:
-  interval: 10000
+  interval: 30000
   episodes: 5
+keep_in_seconds:
+  budget: true
+  schedule: true
+  horizon: true
+  updates: true

@@ -1,6 +1,6 @@
 hydra:
   run:
-    dir: /work/main/results/paper_reduced/hopper-acer/seed2
+    dir: ${susacer_run_dir:${resume},runs/${env.name}-${algo.name}/${now:%Y-%m-%d_%H-%M-%S}}
   sweep:
     dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}
@@ -110,22 +110,17 @@ hydra:
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.run.dir=/work/main/results/paper_reduced/hopper-acer/seed2
     - hydra.mode=RUN
     task:
-    - experiment=paper_hopper
-    - algo=acer
-    - seed=2
-    - total_timesteps=100000
-    - eval.interval=10000
-    - eval.episodes=5
+    - resume=/work/main/results/paper_reduced/hopper-acer/seed2
+    - total_timesteps=300000
     - checkpoint.keep=1
     - logger.progress=false
-    - checkpoint.stop_after=4153
+    - checkpoint.stop_after=null
   job:
     name: train
     chdir: false
-    override_dirname: algo=acer,checkpoint.keep=1,checkpoint.stop_after=4153,eval.episodes=5,eval.interval=10000,experiment=paper_hopper,logger.progress=false,seed=2,total_timesteps=100000
+    override_dirname: checkpoint.keep=1,checkpoint.stop_after=null,logger.progress=false,resume=/work/main/results/paper_reduced/hopper-acer/seed2,total_timesteps=300000
     id: ???
     num: ???
     config_name: config
@@ -152,12 +147,12 @@ hydra:
       provider: schema
     output_dir: /work/main/results/paper_reduced/hopper-acer/seed2
     choices:
-      experiment: paper_hopper
+      experiment: null
       checkpoint: default
       logger: default
-      algo: acer
-      env: hopper
-      protocol@algo: paper_hopper_acer
+      algo: susacer
+      env: ant
+      protocol@algo: None_susacer
       hydra/env: default
       hydra/callbacks: null
       hydra/job_logging: default

@@ -1,9 +1,5 @@
-- experiment=paper_hopper
-- algo=acer
-- seed=2
-- total_timesteps=100000
-- eval.interval=10000
-- eval.episodes=5
+- resume=/work/main/results/paper_reduced/hopper-acer/seed2
+- total_timesteps=300000
 - checkpoint.keep=1
 - logger.progress=false
-- checkpoint.stop_after=4153
+- checkpoint.stop_after=null
