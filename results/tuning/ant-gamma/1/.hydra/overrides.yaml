@@ -1,0 +1,4 @@
+- seed=0
+- algo.gamma=0.997
+- +sweep=tune_discount_ant
+- env=ant

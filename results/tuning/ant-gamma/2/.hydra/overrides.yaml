@@ -1,0 +1,4 @@
+- seed=1
+- algo.gamma=0.99
+- +sweep=tune_discount_ant
+- env=ant
