@@ -1,0 +1,9 @@
+- experiment=paper_hopper
+- algo=ppo
+- seed=2
+- total_timesteps=100000
+- eval.interval=10000
+- eval.episodes=5
+- checkpoint.keep=1
+- logger.progress=false
+- checkpoint.stop_after=null

@@ -1,0 +1,48 @@
+env:
+  name: hopper
+  backend: pybullet
+  episode_length: 1000
+  time_scale: 1
+algo:
+  name: ppo
+  horizon: 2048
+  minibatch_size: 64
+  epochs: 10
+  lr: 0.0003
+  lr_schedule: constant
+  clip: 0.2
+  gae_lambda: 0.95
+  gamma: 0.99
+  target_kl: 0.01
+  value_clip: 10.0
+  value_clip_mode: loss
+  value_coef: 0.5
+  entropy_coef: 0.0
+  max_grad_norm: 0.5
+  normalize_obs: false
+  init_log_std: 0.0
+  adam_eps: 1.0e-05
+  hidden_sizes:
+  - 64
+  - 64
+  activation: tanh
+logger:
+  progress: false
+  tensorboard: true
+checkpoint:
+  every: 1
+  keep: 1
+  replay: true
+  stop_after: null
+num_envs: 1
+total_timesteps: 100000
+seed: 2
+resume: null
+eval:
+  interval: 10000
+  episodes: 5
+keep_in_seconds:
+  budget: true
+  schedule: true
+  horizon: true
+  updates: true
