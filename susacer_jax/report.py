@@ -779,7 +779,7 @@ def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *,
                         source: str = "", interval: int | None = None, x: str = "steps",
                         budgets_given: Sequence[int] = ()) -> dict[str, Path]:
     """Tables, improvement probabilities and curves at each budget, into ``out_dir`` (results.csv,
-    improvements.csv, results.md, curves_<env>_<budget>.png), and, with ``page``, the same as a results page
+    improvements.csv, results.md, curves_<env>_<backend>_<budget>.png), and, with ``page``, the same as a results page
     whose figures lie in ``<page's folder>/results/``. At a budget only the runs that reached it count; a run
     extended past it counts with its curve up to it."""
     out = Path(out_dir)
@@ -824,12 +824,15 @@ def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *,
         if paper:
             body += ["The paper's numbers for the same settings, at the paper's budget (3e6 steps, not "
                      f"{budget}): reference only.", "", *paper, ""]
-        for env in dict.fromkeys(s.key.env for s in stats):
-            name = _png_name("curves", env, budget)
-            title = f"{env}: mean over runs, 95% bootstrap interval, to {budget:,} env steps"
-            written[name] = plot_env(env, [s for s in stats if s.key.env == env], figures / name, title, x=x)
+        # One figure per env and backend: Brax's hopper and PyBullet's are different tasks, and the paper's lines
+        # belong beside the PyBullet runs only.
+        for env, backend in dict.fromkeys((s.key.env, s.key.backend) for s in stats):
+            name = _png_name("curves", f"{env}_{backend}", budget)
+            title = f"{env} ({backend}): mean over runs, 95% bootstrap interval, to {budget:,} env steps"
+            chosen = [s for s in stats if (s.key.env, s.key.backend) == (env, backend)]
+            written[name] = plot_env(env, chosen, figures / name, title, x=x)
             link = name if page is None else f"results/{name}"
-            body += [f"![{env} at {budget} steps]({link})", ""]
+            body += [f"![{env} ({backend}) at {budget} steps]({link})", ""]
         body += ["Where the numbers came from:", "", *provenance_table(stats), ""]
         sections += body
     columns = ("budget", *TABLE_COLUMNS)

@@ -332,8 +332,8 @@ def test_budget_report_counts_runs_that_reached_each_budget_and_labels_the_paper
     text = page.read_text()
     assert "Not yet at 300000 steps (left out here): hopper-susacer (pybullet) seed 2 (at 100000)" in text
     assert "at the paper's budget (3e6 steps, not 100000)" in text and "| 3000000 | 2551 ± 67 |" in text
-    assert (page.parent / "results" / "curves_hopper_100000.png").read_bytes().startswith(PNG_MAGIC)
-    assert "](results/curves_hopper_300000.png)" in text
+    assert (page.parent / "results" / "curves_hopper_pybullet_100000.png").read_bytes().startswith(PNG_MAGIC)
+    assert "](results/curves_hopper_pybullet_300000.png)" in text
 
 
 def test_time_scaled_runs_share_one_clock_and_are_reported_against_k(tmp_path):
@@ -367,7 +367,7 @@ def test_time_scaled_runs_share_one_clock_and_are_reported_against_k(tmp_path):
     # Against simulated seconds: every run's clock step is the env's own 16.5 ms, whatever its k.
     assert all(run.dt == pytest.approx(0.0165, rel=1e-3) for run in runs)
     seconds = report.write_budget_report(runs, [1000], tmp_path / "by_seconds", x="seconds")
-    assert seconds["curves_hopper_1000.png"].read_bytes().startswith(PNG_MAGIC)
+    assert seconds["curves_hopper_pybullet_1000.png"].read_bytes().startswith(PNG_MAGIC)
     old = report.load_run(make_run(tmp_path / "old" / "seed0", steps=grid, returns=[0.0, 1.0, 2.0], total=1000))
     assert old.dt is None
     with pytest.raises(report.ReportError, match="has no seconds column"):
@@ -449,10 +449,15 @@ def test_results_page_keeps_its_hand_written_reading(tmp_path):
     for seed in (0, 1):
         make_run(root / "hopper-acer" / f"seed{seed}", algo="acer", seed=seed, steps=[0, 100_000],
                  returns=[0, 500 + 100 * seed], total=100_000)
+    make_run(root / "brax-hopper-acer" / "seed0", algo="acer", backend="spring", steps=[0, 100_000], returns=[0, 300],
+             total=100_000)
     page = tmp_path / "docs" / "results.md"
     args = [str(root), "--out", str(tmp_path / "out"), "--page", str(page)]
     assert report.main(args) == 0
     assert report.READING_START not in page.read_text()  # a page without a reading gets none
+    # Brax's hopper and PyBullet's are different tasks: a figure each, the paper's lines only beside PyBullet's.
+    for backend in ("pybullet", "spring"):
+        assert f"](results/curves_hopper_{backend}_100000.png)" in page.read_text()
     reading = [report.READING_START, "", "ACER reaches 550 on hopper.", "", report.READING_END]
     text = page.read_text().replace("## At 100,000", "\n".join([*reading, "", "stale prose", "", "## At 100,000"]))
     page.write_text(text)
