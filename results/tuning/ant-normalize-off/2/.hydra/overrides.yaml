@@ -1,0 +1,4 @@
+- seed=2
+- +sweep=tune_steps
+- env=ant
+- algo.normalize_obs=False
