@@ -20,14 +20,16 @@ def _choice(*overrides: str) -> str | None:
     return cfg.hydra.runtime.choices.get("tuned@algo")
 
 
-def test_hopper_takes_its_tuned_discount_and_normalisation():
-    # docs/tuning.md, steps 1 and 5; ACER takes SusACER's hopper settings, so the two differ only in the sustain.
-    for algo in ("susacer", "acer"):
-        a = compose_config("env=hopper", f"algo={algo}").algo
-        assert (a.gamma, a.normalize_obs) == (0.997, True)
+def test_hopper_and_ant_take_their_tuned_settings():
+    # docs/tuning.md: hopper steps 1 and 5 (gamma 0.997, normalised inputs), ant step 6 (normalised inputs, gamma
+    # 0.99). ACER takes SusACER's settings for the env, so the two differ only in the sustain.
+    for env, tuned in (("hopper", (0.997, True)), ("ant", (0.99, True))):
+        for algo in ("susacer", "acer"):
+            a = compose_config(f"env={env}", f"algo={algo}").algo
+            assert (a.gamma, a.normalize_obs) == tuned
     assert compose_config("env=hopper", "algo=acer").algo.e0 == 1
     # Envs without a tuned file keep configs/algo/.
-    a = compose_config("env=ant").algo
+    a = compose_config("env=halfcheetah").algo
     assert (a.gamma, a.normalize_obs) == (0.99, False)
     # The command line still wins, and ~tuned@algo drops the tuned file.
     assert compose_config("env=hopper", "algo.gamma=0.95").algo.gamma == 0.95
