@@ -19,14 +19,14 @@ grids:
   - {experiments: [fine_hopper], algos: [susacer, acer], seeds: [0], budget: 200000, tag: k10, overrides: [env.time_scale=10]}
   - {experiments: [fine_hopper], algos: [susacer, acer], seeds: [1, 2], budget: 200000, tag: k1}
   - {experiments: [fine_hopper], algos: [susacer, acer], seeds: [1, 2], budget: 200000, tag: k3, overrides: [env.time_scale=3]}
-  # 2. Brax halfcheetah (spring), 2e5 steps of its own 50 ms control step (1e4 simulated seconds); its seed 0 at
-  #    k = 1 and 3 comes before hopper's long k = 10 seeds, so both tasks are seen early.
+  # 2. Brax halfcheetah (spring), 2e5 steps of its own 50 ms control step (1e4 simulated seconds); its k = 1 and 3
+  #    come before the long k = 10 runs (about 55 minutes each on one core), so both tasks are seen early.
   - {experiments: [fine_halfcheetah], algos: [susacer, acer], seeds: [0], budget: 200000, tag: k1}
   - {experiments: [fine_halfcheetah], algos: [susacer, acer], seeds: [0], budget: 200000, tag: k3, overrides: [env.time_scale=3]}
-  - {experiments: [fine_hopper], algos: [susacer, acer], seeds: [1, 2], budget: 200000, tag: k10, overrides: [env.time_scale=10]}
-  - {experiments: [fine_halfcheetah], algos: [susacer, acer], seeds: [0], budget: 200000, tag: k10, overrides: [env.time_scale=10]}
   - {experiments: [fine_halfcheetah], algos: [susacer, acer], seeds: [1, 2], budget: 200000, tag: k1}
   - {experiments: [fine_halfcheetah], algos: [susacer, acer], seeds: [1, 2], budget: 200000, tag: k3, overrides: [env.time_scale=3]}
+  - {experiments: [fine_hopper], algos: [susacer, acer], seeds: [1, 2], budget: 200000, tag: k10, overrides: [env.time_scale=10]}
+  - {experiments: [fine_halfcheetah], algos: [susacer, acer], seeds: [0], budget: 200000, tag: k10, overrides: [env.time_scale=10]}
   - {experiments: [fine_halfcheetah], algos: [susacer, acer], seeds: [1, 2], budget: 200000, tag: k10, overrides: [env.time_scale=10]}
   # 3. PyBullet Hopper at the paper's settings at k = 10, to 1e5 steps of its own 16.5 ms step (1e6 env steps),
   #    evaluated as paper_reduced evaluates (every 1e4 steps).
