@@ -1,0 +1,4 @@
+- seed=1
+- +sweep=tune_window
+- env=hopper
+- algo.n=8

@@ -1,0 +1,4 @@
+- seed=2
+- +sweep=tune_window
+- env=hopper
+- algo.n=8
