@@ -2,7 +2,7 @@
 
 import subprocess
 
-from susacer_jax.run.provenance import code_version
+from susacer_jax.run.provenance import CODE_PATHS, REPO, code_version
 
 
 def _git(repo, *args):
@@ -31,3 +31,10 @@ def test_dirty_counts_the_code_not_results_or_docs(tmp_path):
     (repo / "susacer_jax/new.py").write_text("x = 1\n")
     assert code_version(repo) == clean + "-dirty"
     assert code_version(tmp_path / "not_a_repo") == "unknown"
+
+
+def test_the_default_checkout_is_the_one_holding_the_code_paths():
+    """code_version() with no argument asks git about REPO; were REPO a folder below the checkout's root, the
+    CODE_PATHS would name nothing there and no run would ever read "-dirty"."""
+    assert (REPO / "pyproject.toml").is_file()
+    assert all((REPO / path).exists() for path in CODE_PATHS)

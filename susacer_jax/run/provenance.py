@@ -5,7 +5,7 @@ import datetime
 import subprocess
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]  # the checkout: susacer_jax/run/provenance.py is two folders down
 
 
 def cpu_description() -> str:
