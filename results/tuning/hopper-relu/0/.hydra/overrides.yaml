@@ -1,0 +1,4 @@
+- seed=0
+- +sweep=tune_layers
+- env=hopper
+- algo.activation=relu

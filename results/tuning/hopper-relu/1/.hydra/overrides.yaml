@@ -1,0 +1,4 @@
+- seed=1
+- +sweep=tune_layers
+- env=hopper
+- algo.activation=relu

@@ -1,0 +1,4 @@
+- seed=2
+- +sweep=tune_layers
+- env=hopper
+- algo.activation=relu
