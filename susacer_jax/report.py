@@ -813,13 +813,14 @@ def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *,
                      "steps of the env's own control step; at k the runs took k times as many env steps, each "
                      "earning 1/k of its reward, so returns compare across k):", "", *time_scale_table(scale_rows),
                      ""]
-            for env in dict.fromkeys(r["env"] for r in scale_rows):
-                name = _png_name("time_scale", env, budget)
-                title = f"{env}: final return against k, at {budget:,} steps of its own control step"
-                chosen = [s for s in stats if s.key.env == env]
-                written[name] = plot_time_scale(env, chosen, figures / name, title)
+            # One figure per env and backend, as for the curves below: the same algo on two backends is two tasks.
+            for env, backend in dict.fromkeys((r["env"], r["backend"]) for r in scale_rows):
+                name = _png_name("time_scale", f"{env}_{backend}", budget)
+                title = f"{env} ({backend}): final return against k, at {budget:,} steps of its own control step"
+                chosen = [s for s in stats if (s.key.env, s.key.backend) == (env, backend)]
+                written[name] = plot_time_scale(chosen, figures / name, title)
                 link = name if page is None else f"results/{name}"
-                body += [f"![{env}: return against k at {budget} steps]({link})", ""]
+                body += [f"![{env} ({backend}): return against k at {budget} steps]({link})", ""]
         paper = paper_table(budget_rows)
         if paper:
             body += ["The paper's numbers for the same settings, at the paper's budget (3e6 steps, not "
@@ -902,12 +903,14 @@ def time_scale_table(rows: list[dict]) -> list[str]:
     return lines
 
 
-def plot_time_scale(env: str, stats: Sequence[GroupStats], path: Path, title: str) -> Path:
-    """Final return against k (log axis), one line per setting: the mean over runs with the bootstrap 95%
-    interval of the mean as error bars."""
+def plot_time_scale(stats: Sequence[GroupStats], path: Path, title: str) -> Path:
+    """Final return against k (log axis), one line per setting that ran at two or more k (the table's settings):
+    the mean over runs with the bootstrap 95% interval of the mean as error bars."""
     fig = figure(8, 4.5)
     ax = fig.add_subplot()
-    for members in _by_setting(stats):
+    settings = [members for members in _by_setting(stats) if len(members) > 1]
+    ks = sorted({m.key.time_scale for members in settings for m in members})
+    for members in settings:
         ks = np.array([m.key.time_scale for m in members])
         means = np.array([m.finals.mean() for m in members])
         bands = [statistics.mean_interval_band(m.finals[:, None]) for m in members]
@@ -918,8 +921,8 @@ def plot_time_scale(env: str, stats: Sequence[GroupStats], path: Path, title: st
                     capsize=4, label=label)
     ax.set_xscale("log")
     ax.minorticks_off()  # only the k that ran are labelled
-    ax.set_xticks(sorted({s.key.time_scale for s in stats}))
-    ax.set_xticklabels([str(k) for k in sorted({s.key.time_scale for s in stats})])
+    ax.set_xticks(ks)
+    ax.set_xticklabels([str(k) for k in ks])
     ax.set_xlabel("k: control k times finer than the env's own step")
     ax.set_ylabel("final evaluation return (env's units)")
     finish_axes(ax, title)

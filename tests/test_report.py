@@ -363,7 +363,7 @@ def test_time_scaled_runs_share_one_clock_and_are_reported_against_k(tmp_path):
     text = written["results.md"].read_text()
     assert "Return against the control step's fineness k" in text
     assert "| hopper | pybullet | susacer E0=2 T_E=300000 | 3 | 0 1 |" in text
-    assert written["time_scale_hopper_1000.png"].read_bytes().startswith(PNG_MAGIC)
+    assert written["time_scale_hopper_pybullet_1000.png"].read_bytes().startswith(PNG_MAGIC)
     # Against simulated seconds: every run's clock step is the env's own 16.5 ms, whatever its k.
     assert all(run.dt == pytest.approx(0.0165, rel=1e-3) for run in runs)
     seconds = report.write_budget_report(runs, [1000], tmp_path / "by_seconds", x="seconds")
