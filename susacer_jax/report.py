@@ -779,7 +779,8 @@ def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *,
                         source: str = "", interval: int | None = None, x: str = "steps",
                         budgets_given: Sequence[int] = ()) -> dict[str, Path]:
     """Tables, improvement probabilities and curves at each budget, into ``out_dir`` (results.csv,
-    improvements.csv, results.md, curves_<env>_<backend>_<budget>.png), and, with ``page``, the same as a results page
+    improvements.csv, results.md, curves_<env>_<backend>_<budget>.png and, for runs at several k,
+    time_scale_<env>_<backend>_<budget>.png), and, with ``page``, the same as a results page
     whose figures lie in ``<page's folder>/results/``. At a budget only the runs that reached it count; a run
     extended past it counts with its curve up to it."""
     out = Path(out_dir)
@@ -909,7 +910,7 @@ def plot_time_scale(stats: Sequence[GroupStats], path: Path, title: str) -> Path
     fig = figure(8, 4.5)
     ax = fig.add_subplot()
     settings = [members for members in _by_setting(stats) if len(members) > 1]
-    ks = sorted({m.key.time_scale for members in settings for m in members})
+    ticks = sorted({m.key.time_scale for members in settings for m in members})
     for members in settings:
         ks = np.array([m.key.time_scale for m in members])
         means = np.array([m.finals.mean() for m in members])
@@ -921,8 +922,8 @@ def plot_time_scale(stats: Sequence[GroupStats], path: Path, title: str) -> Path
                     capsize=4, label=label)
     ax.set_xscale("log")
     ax.minorticks_off()  # only the k that ran are labelled
-    ax.set_xticks(ks)
-    ax.set_xticklabels([str(k) for k in ks])
+    ax.set_xticks(ticks)
+    ax.set_xticklabels([str(k) for k in ticks])
     ax.set_xlabel("k: control k times finer than the env's own step")
     ax.set_ylabel("final evaluation return (env's units)")
     finish_axes(ax, title)
