@@ -28,13 +28,14 @@ The runs take turns on the machine: one run at a time, seed by seed, the trainer
 seed. A run stops at its first evaluation at or after the budget (ours and Brax's trainers take a progress callback
 after every evaluation). Each finished run writes ``--out/<env>-<trainer>-seed<k>-<budget>s.csv`` (one row per
 evaluation: wall seconds since the trainer was called, env steps, return, mean forward velocity per step), so a
-benchmark stopped between runs goes on where it stopped when called again. At the end it writes
+benchmark stopped between runs goes on where it stopped when called again (``--report-only`` runs nothing and
+reports the runs stored so far). At the end it writes
 ``wall_clock_<env>_<budget>s.png`` (the mean over seeds of the return at each moment, the last evaluation so far,
 with the seeds' range as a band) and prints one JSON line: per env and trainer the return and forward velocity at
 the budget and the best return within it (means over seeds), and ours over each of Brax's at the budget.
 
     PYTHONPATH=. python benchmarks/wall_clock.py [--budget-s 900] [--envs ant hopper] [--trainers ...]
-        [--seeds 0 1 2] [--host-devices 2] [--out benchmarks/results/wall_clock]
+        [--seeds 0 1 2] [--host-devices 2] [--out benchmarks/results/wall_clock] [--report-only]
 """
 
 import argparse
@@ -226,6 +227,20 @@ def plot(env_name: str, runs: dict[str, list[np.ndarray]], budget_s: float, path
     return write_png(fig, path)
 
 
+def report(out: Path, env_names: list[str], trainers: list[str], seeds: list[int], budget_s: float) -> dict:
+    """The figures of :func:`summarize` from the runs stored under ``out`` (seeds not yet run are left out), with
+    ``wall_clock_<env>_<budget>s.png`` written for each env."""
+    runs: dict[tuple[str, str], list[np.ndarray]] = {}
+    for env_name in env_names:
+        for trainer in trainers:
+            found = [run_path(out, env_name, trainer, seed, budget_s) for seed in seeds]
+            runs[(env_name, trainer)] = [read_run(p) for p in found if p.is_file()]
+    for env_name in env_names:
+        plot(env_name, {t: rows for (e, t), rows in runs.items() if e == env_name}, budget_s,
+             out / f"wall_clock_{env_name}_{budget_s:g}s.png")
+    return summarize(runs, budget_s)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--budget-s", type=float, default=900.0, help="wall-clock budget per run (default 900)")
@@ -236,6 +251,8 @@ def main(argv=None) -> int:
     parser.add_argument("--ppo-steps", type=int, default=6_000_000, help="env steps of ppo and brax_ppo")
     parser.add_argument("--sac-steps", type=int, default=1_000_000, help="env steps of brax_sac")
     parser.add_argument("--out", default="benchmarks/results/wall_clock")
+    parser.add_argument("--report-only", action="store_true",
+                        help="run nothing: the PNGs and the JSON line from the runs stored under --out")
     args = parser.parse_args(argv)
     if args.budget_s <= 0:
         parser.error(f"--budget-s must be > 0, got {args.budget_s}")
@@ -246,7 +263,7 @@ def main(argv=None) -> int:
     envs.enable_compilation_cache()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    for index, seed in enumerate(args.seeds):
+    for index, seed in enumerate([] if args.report_only else args.seeds):
         order = args.trainers[index % len(args.trainers):] + args.trainers[: index % len(args.trainers)]
         for env_name in args.envs:
             for trainer in order:
@@ -257,15 +274,7 @@ def main(argv=None) -> int:
                 clock = Clock(args.budget_s)
                 trainer_runner(trainer, args)(env_name, seed, clock)
                 write_run(path, clock.rows)
-    runs: dict[tuple[str, str], list[np.ndarray]] = {}
-    for env_name in args.envs:
-        for trainer in args.trainers:
-            found = [run_path(out, env_name, trainer, seed, args.budget_s) for seed in args.seeds]
-            runs[(env_name, trainer)] = [read_run(p) for p in found if p.is_file()]
-    figures = summarize(runs, args.budget_s)
-    for env_name in args.envs:
-        plot(env_name, {t: rows for (e, t), rows in runs.items() if e == env_name}, args.budget_s,
-             out / f"wall_clock_{env_name}_{args.budget_s:g}s.png")
+    figures = report(out, args.envs, args.trainers, args.seeds, args.budget_s)
     print(json.dumps({"benchmark": "wall_clock", **provenance(), "budget_s": args.budget_s, "host_devices": devices,
                       "seeds": args.seeds, "ppo_steps": args.ppo_steps, "sac_steps": args.sac_steps, **figures}))
     return 0

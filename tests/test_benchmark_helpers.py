@@ -157,3 +157,16 @@ def test_wall_clock_figures_by_hand():
     assert figures["ppo"]["x_velocity_at_budget"] == 1.25 and figures["ppo"]["at_budget_over_best"] == 1.0
     assert figures["brax_ppo"]["return_at_budget"] == 500.0
     assert figures["ratios"] == {"ppo/brax_ppo": 700.0 / 500.0}
+
+
+def test_wall_clock_report_reads_only_the_stored_runs(tmp_path):
+    from wall_clock import report, run_path, write_run
+
+    # ppo seeds 0 and 2 stored, seed 1 not yet run; brax_ppo none.
+    write_run(run_path(tmp_path, "hopper", "ppo", 0, 900.0), [(50.0, 0, 10.0, 0.0), (800.0, 1000, 300.0, 0.5)])
+    write_run(run_path(tmp_path, "hopper", "ppo", 2, 900.0), [(60.0, 0, 20.0, 0.0), (700.0, 1000, 500.0, 1.5)])
+    write_run(run_path(tmp_path, "hopper", "ppo", 1, 600.0), [(60.0, 0, 9999.0, 0.0)])  # another budget: left out
+    figures = report(tmp_path, ["hopper"], ["ppo", "brax_ppo"], [0, 1, 2], 900.0)["hopper"]
+    assert figures["ppo"]["seeds"] == 2 and figures["ppo"]["return_at_budget_by_seed"] == [300.0, 500.0]
+    assert "brax_ppo" not in figures and figures["ratios"] == {}
+    assert (tmp_path / "wall_clock_hopper_900s.png").stat().st_size > 0
