@@ -29,10 +29,10 @@ seed. A run stops at its first evaluation at or after the budget (ours and Brax'
 after every evaluation). Each finished run writes ``--out/<env>-<trainer>-seed<k>-<budget>s.csv`` (one row per
 evaluation: wall seconds since the trainer was called, env steps, return, mean forward velocity per step), so a
 benchmark stopped between runs goes on where it stopped when called again (``--report-only`` runs nothing and
-reports the runs stored so far). At the end it writes
-``wall_clock_<env>_<budget>s.png`` (the mean over seeds of the return at each moment, the last evaluation so far,
-with the seeds' range as a band) and prints one JSON line: per env and trainer the return and forward velocity at
-the budget and the best return within it (means over seeds), and ours over each of Brax's at the budget.
+reports the runs stored so far). At the end it writes ``wall_clock_<env>_<budget>s.png`` (the mean over seeds of
+the return at each moment, the last evaluation so far, with the seeds' range as a band, dotted once every seed's
+run has ended) and prints one JSON line: per env and trainer the return and forward velocity at the budget and the
+best return within it (means over seeds), and ours over each of Brax's at the budget.
 
     PYTHONPATH=. python benchmarks/wall_clock.py [--budget-s 900] [--envs ant hopper] [--trainers ...]
         [--seeds 0 1 2] [--host-devices 2] [--out benchmarks/results/wall_clock] [--report-only]
@@ -217,13 +217,18 @@ def plot(env_name: str, runs: dict[str, list[np.ndarray]], budget_s: float, path
         curves = np.array([curve_on_grid(rows, grid) for rows in seed_rows])
         # Drawn from the moment every seed has evaluated once (before that: still compiling).
         mean = curves.mean(axis=0)
-        (line,) = ax.plot(grid / 60, mean, label=f"{trainer} (n={len(seed_rows)})")
+        # Solid while some seed is still training, dotted once every seed's run has ended (its last evaluation
+        # holds): a run that ends early is not mistaken for one that stopped learning.
+        ended = np.flatnonzero(grid > max(rows[-1, 0] for rows in seed_rows))
+        solid = slice(0, ended[0] + 1 if len(ended) else len(grid))  # up to the first point that shows the end
+        (line,) = ax.plot(grid[solid] / 60, mean[solid], label=f"{trainer} (n={len(seed_rows)})")
+        ax.plot(grid[ended] / 60, mean[ended], color=line.get_color(), linestyle=":")
         if len(seed_rows) > 1:
             ax.fill_between(grid / 60, curves.min(axis=0), curves.max(axis=0), color=line.get_color(), alpha=0.2,
                             linewidth=0)
     ax.set_xlabel("wall-clock minutes (compilation and evaluation included)")
     ax.set_ylabel("evaluation return (mean action, 5 episodes)")
-    finish_axes(ax, f"Brax {env_name}: mean over seeds, band = range of seeds")
+    finish_axes(ax, f"Brax {env_name}: mean over seeds, band = range of seeds, dotted = every run has ended")
     return write_png(fig, path)
 
 
