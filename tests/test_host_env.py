@@ -223,7 +223,7 @@ def test_stale_state_raises_and_reset_recovers(make):
 
 def test_workers_exit_after_close_and_close_all(make):
     a = make("hopper", "pybullet", 3, num_workers=3)
-    b = make("halfcheetah", "pybullet", 2)
+    b = make("halfcheetah", "pybullet", 2, num_workers=2)  # workers on any core count (the default has none on one)
     host_a, host_b = host_vec_env.host_env_of(a), host_vec_env.host_env_of(b)
     pids_a, pids_b = host_a.worker_pids, host_b.worker_pids
     assert len(pids_a) == 3 and set(pids_a) <= children_pids()

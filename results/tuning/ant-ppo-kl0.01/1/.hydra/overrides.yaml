@@ -1,0 +1,9 @@
+- seed=1
+- algo.lr_schedule=linear
+- algo.target_kl=0.01
+- +sweep=tune_ppo
+- env=ant
+- algo=ppo
+- num_envs=64
+- total_timesteps=6000000
+- eval.interval=250000
