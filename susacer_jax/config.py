@@ -139,6 +139,18 @@ def plan_networks(cfg: Any) -> tuple[tuple[int, ...], str]:
     return hidden_sizes, choice(cfg, "algo.activation", ACTIVATIONS)
 
 
+LR_SCHEDULES = ("constant", "linear")
+
+
+def plan_lr_decay(cfg: Any, cycle_env_steps: int) -> int:
+    """R of ``algo.lr_schedule=linear`` (``algos.common.linear_decay``): the cycles of ``cycle_env_steps`` env steps
+    in ``total_timesteps``, rounded up; 0 for a constant step size (also for a run folder from before the option
+    existed)."""
+    if choice(cfg, "algo.lr_schedule", LR_SCHEDULES, missing="constant") == "constant":
+        return 0
+    return math.ceil(number(cfg, "total_timesteps", integer=True, low=1) / cycle_env_steps)
+
+
 def plan_schedule(cfg: Any, plain: bool) -> tuple[float, float]:
     """(E_0, T_E) of the sustain schedule; ``plain`` algorithms (acer, sac) choose a new action every step."""
     e0 = number(cfg, "algo.e0", low=1)

@@ -282,6 +282,7 @@ SWEEP_FILES = {
     "tune_network": [],
     "tune_discount": [],
     "tune_discount_ant": [],
+    "tune_lr_schedule": [],
     "tune_window": [],
     "tune_layers": [],
     "tune_ppo": ["algo=ppo"],

@@ -10,6 +10,7 @@ learning_starts: 10000  # environment steps before the first update
 updates_per_step: 0.0625  # gradient steps per environment step (1.0 = the paper; 1/16 = 4 per vector step of 64)
 actor_lr: 1.0e-4
 critic_lr: 3.0e-4
+lr_schedule: constant   # linear: both step sizes fall as 1 - t / T over total_timesteps T, to 1 / cycles (docs/algorithm.md)
 sigma0: 0.4             # action std at E = 1; sigma_t = sigma0 / sqrt(min(E_t, n))
 scale_std: true         # false keeps sigma0 fixed, as the released code does
 b: 3.0                  # soft truncation of importance weights, b * tanh(x / b)

@@ -23,8 +23,8 @@ import optax
 from envs import EnvState, VecEnv
 from susacer_jax import losses, normalization, replay, sustain
 from susacer_jax.algos import off_policy
-from susacer_jax.algos.common import swept_arrays
-from susacer_jax.config import flag, number, plan_networks, plan_replay, plan_schedule, value_at
+from susacer_jax.algos.common import linear_decay, swept_arrays
+from susacer_jax.config import flag, number, plan_lr_decay, plan_networks, plan_replay, plan_schedule, value_at
 from susacer_jax.distributions import gaussian_log_prob
 from susacer_jax.networks import MLP, Critic, Scaled, normc_init
 
@@ -45,6 +45,7 @@ class AcerConfig:
     scale_std: bool = True  # sigma_0 / sqrt(min(E, L_max)) as the paper; False keeps sigma_0 (the released code)
     normalize_obs: bool = False  # standardise the networks' inputs by running statistics (not in the paper)
     actor_output_scale: float = 1.0  # the actor's output kernel is normc times this (1: the released code)
+    lr_decay_cycles: int = 0  # R of algo.lr_schedule=linear (common.linear_decay); 0 keeps the step sizes constant
 
 
 class Hyper(NamedTuple):
@@ -210,11 +211,12 @@ class Acer:
         actor_grads, critic_grads, metrics = off_policy.minibatch_gradients(
             self.env, state, self.config.batch_size, self.sample_minibatch, self.gradients, sample_key, sample_key
         )
+        actor_lr, critic_lr = self.step_sizes(state)
         net, actor_opt_state = self._adam_step(
-            self.actor_net(state.actor_params), state.actor_opt_state, actor_grads, state.hyper.actor_lr
+            self.actor_net(state.actor_params), state.actor_opt_state, actor_grads, actor_lr
         )
         critic_params, critic_opt_state = self._adam_step(
-            state.critic_params, state.critic_opt_state, critic_grads, state.hyper.critic_lr
+            state.critic_params, state.critic_opt_state, critic_grads, critic_lr
         )
         state = state._replace(
             actor_params=self._with_net(state.actor_params, net),
@@ -226,6 +228,17 @@ class Acer:
         )
         return state, metrics
 
+    def step_sizes(self, state: TrainState) -> tuple[jax.Array, jax.Array]:
+        """(actor, critic) step sizes of the current cycle's updates: the swept ones, both times ``linear_decay``
+        under ``algo.lr_schedule=linear`` (over the cycles of total_timesteps)."""
+        actor_lr, critic_lr = state.hyper.actor_lr, state.hyper.critic_lr
+        if not self.config.lr_decay_cycles:
+            return actor_lr, critic_lr
+        # A cycle collects its vector steps before its updates, so env_steps already counts the current cycle.
+        cycles_done = state.env_steps // (self.env.num_envs * self.config.vector_steps_per_cycle) - 1
+        decay = linear_decay(cycles_done, self.config.lr_decay_cycles)
+        return actor_lr * decay, critic_lr * decay
+
     def _adam_step(self, params, opt_state, grads, learning_rate):
         return off_policy.adam_step(self.optimizer, params, opt_state, grads, learning_rate)
 
@@ -234,6 +247,8 @@ class Acer:
         """``num_cycles`` cycles (``off_policy.train_chunk``), plus the schedule at the chunk's end."""
         state, metrics = off_policy.train_chunk(state, num_cycles, self.collect_step, self.update, self.config)
         schedule = self.schedule(state.env_steps, state.hyper)
+        if self.config.lr_decay_cycles:  # a constant run's metrics.csv keeps its columns
+            metrics = {**metrics, **dict(zip(("actor_lr", "critic_lr"), self.step_sizes(state), strict=True))}
         return state, {
             **metrics,
             "expected_hold": schedule.expected_hold,
@@ -344,6 +359,7 @@ def plan_acer(cfg: Any, num_envs: int) -> tuple[AcerConfig, Hyper]:
         # A run folder from before the option existed ran without it.
         normalize_obs=flag(cfg, "algo.normalize_obs", missing=False),
         actor_output_scale=number(cfg, "algo.actor_output_scale", low=0, low_open=True, missing=1.0),
+        lr_decay_cycles=plan_lr_decay(cfg, num_envs * replay_plan.vector_steps_per_cycle),
     )
     return config, hyper
 

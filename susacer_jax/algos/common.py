@@ -1,5 +1,6 @@
 """Small pure pieces every algorithm's training chunk uses (off-policy SusACER/SAC through ``off_policy``, and PPO):
-episode-return bookkeeping, a finiteness check and an Adam step whose learning rate is a (swept) array."""
+episode-return bookkeeping, a finiteness check, an Adam step whose learning rate is a (swept) array and the
+linear step-size schedule."""
 
 from typing import Any
 
@@ -24,6 +25,16 @@ def track_episodes(
 def swept_arrays(hyper_type: type, **values: float) -> Any:
     """An algorithm's Hyper (a NamedTuple of swept numbers) with every value as a float32 array ([] for one run)."""
     return hyper_type(**{k: jnp.asarray(v, jnp.float32) for k, v in values.items()})
+
+
+def linear_decay(cycles_done: jax.Array, total_cycles: int) -> jax.Array:
+    """The step-size multiplier of a linear schedule (CleanRL's and SB3's): ``1 - r / R`` at the r-th cycle (from 0)
+    of R, so the last planned cycle steps with 1 / R; cycles past R (a budget rounded up to whole evaluations, an
+    extended run) keep 1 / R, so the step never reaches zero.
+
+    Args: cycles_done: [] int, cycles completed before this one; total_cycles: R >= 1. Returns: [] float32.
+    """
+    return jnp.maximum(1.0 - cycles_done / total_cycles, 1.0 / total_cycles)
 
 
 def all_finite(tree: Any) -> jax.Array:

@@ -49,8 +49,8 @@ from flax.linen.initializers import orthogonal
 
 from envs import EnvState, VecEnv, sharding
 from susacer_jax import losses, normalization
-from susacer_jax.algos.common import adam_step, all_finite, swept_arrays, track_episodes
-from susacer_jax.config import ConfigError, choice, flag, number, plan_networks, value_at
+from susacer_jax.algos.common import adam_step, all_finite, linear_decay, swept_arrays, track_episodes
+from susacer_jax.config import ConfigError, choice, flag, number, plan_lr_decay, plan_networks, value_at
 from susacer_jax.distributions import gaussian_entropy, gaussian_log_prob
 from susacer_jax.networks import MLP, Critic
 
@@ -336,8 +336,7 @@ class Ppo:
         obs_stats, hyper = state.actor_params.obs_stats, state.hyper
         if config.anneal_rollouts:
             rollouts_done = state.updates // config.updates_per_cycle
-            fraction = jnp.maximum(1.0 - rollouts_done / config.anneal_rollouts, 1.0 / config.anneal_rollouts)
-            hyper = hyper._replace(lr=hyper.lr * fraction)
+            hyper = hyper._replace(lr=hyper.lr * linear_decay(rollouts_done, config.anneal_rollouts))
 
         def epoch(carry, epoch_key):
             order = jax.random.permutation(epoch_key, config.num_envs * config.horizon)
@@ -429,7 +428,7 @@ def plan_ppo(cfg: Any, num_envs: int) -> tuple[PpoConfig, Hyper]:
         max_grad_norm=number(cfg, "algo.max_grad_norm", low=0, low_open=True),
         adam_eps=number(cfg, "algo.adam_eps", low=0, low_open=True),
         init_log_std=number(cfg, "algo.init_log_std"),
-        anneal_rollouts=_anneal_rollouts(cfg, rollout_steps),
+        anneal_rollouts=plan_lr_decay(cfg, rollout_steps),
     )
     hyper = make_hyper(
         lr=number(cfg, "algo.lr", low=0, low_open=True),
@@ -441,14 +440,3 @@ def plan_ppo(cfg: Any, num_envs: int) -> tuple[PpoConfig, Hyper]:
         entropy_coef=number(cfg, "algo.entropy_coef", low=0),
     )
     return config, hyper
-
-
-LR_SCHEDULES = ("constant", "linear")
-
-
-def _anneal_rollouts(cfg: Any, rollout_steps: int) -> int:
-    """R of ``algo.lr_schedule=linear``: the rollouts of ``total_timesteps``; 0 for a constant learning rate (also
-    for a run folder from before the option existed)."""
-    if choice(cfg, "algo.lr_schedule", LR_SCHEDULES, missing="constant") == "constant":
-        return 0
-    return math.ceil(number(cfg, "total_timesteps", integer=True, low=1) / rollout_steps)
