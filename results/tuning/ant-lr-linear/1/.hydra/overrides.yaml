@@ -1,0 +1,3 @@
+- seed=1
+- +sweep=tune_lr_schedule
+- env=ant

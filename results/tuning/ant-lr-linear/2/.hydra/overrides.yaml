@@ -1,0 +1,3 @@
+- seed=2
+- +sweep=tune_lr_schedule
+- env=ant
