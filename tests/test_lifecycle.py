@@ -99,8 +99,11 @@ def test_resume_allows_only_budget_logger_and_checkpoint_overrides(reference_run
     assert cfg.seed == 0  # the run's own config, not the composed one
 
 
-# A tiny run on a host simulator (PyBullet hopper, 2 envs): its episodes restart at every evaluation boundary.
-HOST_TINY = [*TINY, "env=hopper", "env.backend=pybullet", "num_envs=2", "env.episode_length=60", "eval.episodes=1"]
+# A tiny run on a host simulator (PyBullet hopper, 2 envs): its episodes restart at every evaluation boundary. The
+# step sizes stay constant (hopper's tuned file decays them over total_timesteps, and a run planned for 400 steps
+# then extended is, by design, not the run planned for 1200: docs/algorithm.md).
+HOST_TINY = [*TINY, "env=hopper", "env.backend=pybullet", "num_envs=2", "env.episode_length=60", "eval.episodes=1",
+             "algo.lr_schedule=constant"]
 
 
 def test_a_host_simulator_run_resumes_to_the_same_evaluations(tmp_path):

@@ -21,16 +21,17 @@ def _choice(*overrides: str) -> str | None:
 
 
 def test_hopper_and_ant_take_their_tuned_settings():
-    # docs/tuning.md: hopper steps 1 and 5 (gamma 0.997, normalised inputs), ant step 6 (normalised inputs, gamma
-    # 0.99). ACER takes SusACER's settings for the env, so the two differ only in the sustain.
-    for env, tuned in (("hopper", (0.997, True)), ("ant", (0.99, True))):
+    # docs/tuning.md: hopper steps 1, 5 and 9 (gamma 0.997, normalised inputs, linear step sizes), ant steps 6 and 9
+    # (normalised inputs, gamma 0.99, linear). ACER takes SusACER's settings for the env, so the two differ only in
+    # the sustain.
+    for env, tuned in (("hopper", (0.997, True, "linear")), ("ant", (0.99, True, "linear"))):
         for algo in ("susacer", "acer"):
             a = compose_config(f"env={env}", f"algo={algo}").algo
-            assert (a.gamma, a.normalize_obs) == tuned
+            assert (a.gamma, a.normalize_obs, a.lr_schedule) == tuned
     assert compose_config("env=hopper", "algo=acer").algo.e0 == 1
     # Envs without a tuned file keep configs/algo/.
     a = compose_config("env=halfcheetah").algo
-    assert (a.gamma, a.normalize_obs) == (0.99, False)
+    assert (a.gamma, a.normalize_obs, a.lr_schedule) == (0.99, False, "constant")
     # The command line still wins, and ~tuned@algo drops the tuned file.
     assert compose_config("env=hopper", "algo.gamma=0.95").algo.gamma == 0.95
     assert compose_config("env=hopper", "~tuned@algo").algo.gamma == 0.99

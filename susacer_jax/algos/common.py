@@ -29,8 +29,9 @@ def swept_arrays(hyper_type: type, **values: float) -> Any:
 
 def linear_decay(cycles_done: jax.Array, total_cycles: int) -> jax.Array:
     """The step-size multiplier of a linear schedule (CleanRL's and SB3's): ``1 - r / R`` at the r-th cycle (from 0)
-    of R, so the last planned cycle steps with 1 / R; cycles past R (a budget rounded up to whole evaluations, an
-    extended run) keep 1 / R, so the step never reaches zero.
+    of R, so the last planned cycle steps with 1 / R; cycles past R (a budget rounded up to whole evaluations) keep
+    1 / R, so the step never reaches zero. R comes from total_timesteps, so a run resumed with a larger budget
+    anneals over the new R from where it is.
 
     Args: cycles_done: [] int, cycles completed before this one; total_cycles: R >= 1. Returns: [] float32.
     """
