@@ -31,14 +31,15 @@ def test_linear_decay_against_worked_numbers():
     np.testing.assert_allclose(float(linear_decay(jnp.int32(0), 1)), 1.0)
 
 
+def _decay_cycles(*overrides):
+    return plan_run(compose_config(*TINY, *overrides)).algo.lr_decay_cycles
+
+
 def test_linear_schedule_plans_the_budgets_cycles_and_constant_plans_none():
-    linear, plan = _agent("algo.lr_schedule=linear")
-    assert plan.algo.lr_decay_cycles == CYCLES
-    constant, plan = _agent()  # the embedded default
-    assert plan.algo.lr_decay_cycles == 0
+    assert _decay_cycles("algo.lr_schedule=linear") == CYCLES
+    assert _decay_cycles() == 0  # the embedded default
     # a budget that is not a whole number of cycles rounds up, like PPO's rollouts
-    _, plan = _agent("algo.lr_schedule=linear", "total_timesteps=1202")
-    assert plan.algo.lr_decay_cycles == CYCLES + 1
+    assert _decay_cycles("algo.lr_schedule=linear", "total_timesteps=1202") == CYCLES + 1
 
 
 def test_step_sizes_follow_the_cycle_counter():
