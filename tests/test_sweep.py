@@ -286,6 +286,7 @@ SWEEP_FILES = {
     "tune_window": [],
     "tune_layers": [],
     "tune_ppo": ["algo=ppo"],
+    "tune_ppo_entropy": ["algo=ppo"],
 }
 
 
