@@ -31,7 +31,9 @@ evaluation: wall seconds since the trainer was called, env steps, return, mean f
 benchmark stopped between runs goes on where it stopped when called again (``--report-only`` runs nothing and
 reports the runs stored so far). At the end it writes ``wall_clock_<env>_<budget>s.png`` (the mean over seeds of
 the return at each moment, the last evaluation so far, with the seeds' range as a band, dotted once every seed's
-run has ended) and prints one JSON line: per env and trainer the return and forward velocity at the budget and the
+run has ended), ``wall_clock_<env>_<budget>s.md`` (the per-seed table of docs/benchmarks.md: each trainer's return
+at the budget, best, final / best, forward velocity, first evaluation above a threshold, env steps) and prints one
+JSON line: per env and trainer the return and forward velocity at the budget and the
 best return within it (means over seeds), and ours over each of Brax's at the budget.
 
     PYTHONPATH=. python benchmarks/wall_clock.py [--budget-s 900] [--envs ant hopper] [--trainers ...]
@@ -205,6 +207,56 @@ def summarize(runs: dict[tuple[str, str], list[np.ndarray]], budget_s: float) ->
     return result
 
 
+# The return a trained policy must pass for the table's "first above" column: ant's is the issue's target of 2000;
+# hopper's 1000 is the alive bonus of a whole episode, which a policy that stands collects.
+FIRST_ABOVE = {"ant": 2000.0, "hopper": 1000.0}
+LABELS = {"susacer": "the README's command", "ppo": "ours", "brax_ppo": "Brax's ant settings, scaled",
+          "brax_sac": "Brax's hopper settings"}
+
+
+def short_e(value: float) -> str:
+    """6045696 -> '6.05e6', as the docs write env steps."""
+    mantissa, exponent = f"{value:.2e}".split("e")
+    return f"{mantissa}e{int(exponent)}"
+
+
+def first_above(rows: np.ndarray, threshold: float, budget_s: float) -> float:
+    """Wall seconds of the first evaluation of a trained policy (env steps > 0) above ``threshold`` within the
+    budget; NaN if none was."""
+    hits = rows[(rows[:, 1] > 0) & (rows[:, 2] > threshold) & (rows[:, 0] <= budget_s)]
+    return float(hits[0, 0]) if len(hits) else math.nan
+
+
+def table(env_name: str, runs: dict[str, list[np.ndarray]], budget_s: float) -> str:
+    """docs/benchmarks.md's per-seed table for one env: per trainer, each figure as seed / seed / seed, means in
+    brackets (final / best: the mean of the finals over the mean of the bests)."""
+    threshold = FIRST_ABOVE.get(env_name, 1000.0)
+
+    def seeds(values, fmt):
+        return " / ".join(fmt(v) for v in values)
+
+    head = ["trainer", f"return at {budget_s:g} s", f"best within {budget_s:g} s", "final / best",
+            "x velocity at the end", f"first above {threshold:g}", "env steps, at wall time"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for trainer, seed_rows in runs.items():
+        if not seed_rows:
+            continue
+        ends = np.array([at_budget(rows, budget_s) for rows in seed_rows])
+        bests = np.array([rows[rows[:, 0] <= budget_s, 2].max(initial=-np.inf) for rows in seed_rows])
+        firsts = [first_above(rows, threshold, budget_s) for rows in seed_rows]
+        cells = [
+            f"`{trainer}` ({LABELS[trainer]})",
+            f"{seeds(ends[:, 2], lambda v: f'{v:.0f}')} ({ends[:, 2].mean():.0f})",
+            f"{seeds(bests, lambda v: f'{v:.0f}')} ({bests.mean():.0f})",
+            f"{seeds(ends[:, 2] / bests, lambda v: f'{v:.2f}')} ({ends[:, 2].mean() / bests.mean():.2f})",
+            seeds(ends[:, 3], lambda v: f"{v:.2f}"),
+            seeds(firsts, lambda v: "never" if math.isnan(v) else f"{v:.0f} s"),
+            seeds(ends, lambda end: f"{short_e(end[1])} at {end[0]:.0f} s"),
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def plot(env_name: str, runs: dict[str, list[np.ndarray]], budget_s: float, path: Path) -> Path:
     from susacer_jax.figures import figure, finish_axes, write_png
 
@@ -234,15 +286,18 @@ def plot(env_name: str, runs: dict[str, list[np.ndarray]], budget_s: float, path
 
 def report(out: Path, env_names: list[str], trainers: list[str], seeds: list[int], budget_s: float) -> dict:
     """The figures of :func:`summarize` from the runs stored under ``out`` (seeds not yet run are left out), with
-    ``wall_clock_<env>_<budget>s.png`` written for each env."""
+    ``wall_clock_<env>_<budget>s.png`` (the curves) and ``.md`` (:func:`table`) written for each env."""
+    from susacer_jax.files import write_atomic
+
     runs: dict[tuple[str, str], list[np.ndarray]] = {}
     for env_name in env_names:
         for trainer in trainers:
             found = [run_path(out, env_name, trainer, seed, budget_s) for seed in seeds]
             runs[(env_name, trainer)] = [read_run(p) for p in found if p.is_file()]
     for env_name in env_names:
-        plot(env_name, {t: rows for (e, t), rows in runs.items() if e == env_name}, budget_s,
-             out / f"wall_clock_{env_name}_{budget_s:g}s.png")
+        env_runs = {t: rows for (e, t), rows in runs.items() if e == env_name}
+        plot(env_name, env_runs, budget_s, out / f"wall_clock_{env_name}_{budget_s:g}s.png")
+        write_atomic(out / f"wall_clock_{env_name}_{budget_s:g}s.md", table(env_name, env_runs, budget_s))
     return summarize(runs, budget_s)
 
 

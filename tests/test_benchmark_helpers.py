@@ -159,6 +159,22 @@ def test_wall_clock_figures_by_hand():
     assert figures["ratios"] == {"ppo/brax_ppo": 700.0 / 500.0}
 
 
+def test_wall_clock_table_by_hand():
+    from wall_clock import first_above, short_e, table
+
+    a = np.array([[50.0, 0, 2500.0, 0.0], [200.0, 1000, 1500.0, 0.5], [500.0, 2000, 2400.0, 1.5],
+                  [950.0, 3000, 3000.0, 1.0]])
+    b = np.array([[80.0, 0, 20.0, 0.0], [400.0, 5000, 500.0, 1.0], [910.0, 9000, 700.0, 2.0]])
+    # Step 0 is an untrained policy and does not count; past the budget does not either.
+    assert first_above(a, 2000.0, 900.0) == 500.0 and np.isnan(first_above(b, 2000.0, 900.0))
+    assert short_e(6045696) == "6.05e6" and short_e(132000.0) == "1.32e5"
+    rows = table("ant", {"ppo": [a, b], "brax_sac": []}, 900.0).splitlines()
+    assert rows[0].split(" | ")[5] == "first above 2000" and len(rows) == 3  # brax_sac has no runs: no row
+    # at 900 s: 2400 (500 s) and 500 (400 s); bests within 900 s: 2500 (step 0) and 500
+    assert rows[2] == ("| `ppo` (ours) | 2400 / 500 (1450) | 2500 / 500 (1500) | 0.96 / 1.00 (0.97) | 1.50 / 1.00 "
+                       "| 500 s / never | 2.00e3 at 500 s / 5.00e3 at 400 s |")
+
+
 def test_wall_clock_report_reads_only_the_stored_runs(tmp_path):
     from wall_clock import report, run_path, write_run
 
@@ -170,3 +186,4 @@ def test_wall_clock_report_reads_only_the_stored_runs(tmp_path):
     assert figures["ppo"]["seeds"] == 2 and figures["ppo"]["return_at_budget_by_seed"] == [300.0, 500.0]
     assert "brax_ppo" not in figures and figures["ratios"] == {}
     assert (tmp_path / "wall_clock_hopper_900s.png").stat().st_size > 0
+    assert (tmp_path / "wall_clock_hopper_900s.md").read_text().count("`ppo`") == 1
