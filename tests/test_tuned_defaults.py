@@ -29,6 +29,9 @@ def test_hopper_and_ant_take_their_tuned_settings():
             a = compose_config(f"env={env}", f"algo={algo}").algo
             assert (a.gamma, a.normalize_obs, a.lr_schedule) == tuned
     assert compose_config("env=hopper", "algo=acer").algo.e0 == 1
+    # PPO on ant: the entropy bonus of docs/tuning.md's "PPO" section; PPO on hopper keeps configs/algo/ppo.yaml.
+    assert compose_config("env=ant", "algo=ppo").algo.entropy_coef == 0.01
+    assert compose_config("env=hopper", "algo=ppo").algo.entropy_coef == 0.0
     # Envs without a tuned file keep configs/algo/.
     a = compose_config("env=halfcheetah").algo
     assert (a.gamma, a.normalize_obs, a.lr_schedule) == (0.99, False, "constant")
