@@ -1,0 +1,5 @@
+- resume=/work/main/results/time_scale/halfcheetah-acer-k10/seed0
+- total_timesteps=200000
+- checkpoint.keep=1
+- logger.progress=false
+- checkpoint.stop_after=null
