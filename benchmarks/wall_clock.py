@@ -177,6 +177,11 @@ def at_budget(rows: np.ndarray, budget_s: float) -> np.ndarray:
     return within[-1] if len(within) else np.full(rows.shape[1], np.nan)
 
 
+def best_within(rows: np.ndarray, budget_s: float) -> float:
+    """The best return of the evaluations at or before ``budget_s`` (-inf where none was)."""
+    return float(rows[rows[:, 0] <= budget_s, 2].max(initial=-np.inf))
+
+
 def curve_on_grid(rows: np.ndarray, grid: np.ndarray) -> np.ndarray:
     """The return at each wall time of ``grid``: that of the last evaluation so far (NaN before the first)."""
     index = np.searchsorted(rows[:, 0], grid, side="right") - 1
@@ -194,8 +199,7 @@ def summarize(runs: dict[tuple[str, str], list[np.ndarray]], budget_s: float) ->
             "seeds": len(seed_rows),
             "return_at_budget": float(ends[:, 2].mean()),
             "return_at_budget_by_seed": ends[:, 2].round(2).tolist(),
-            "best_return": float(np.mean([rows[rows[:, 0] <= budget_s, 2].max(initial=-np.inf)
-                                          for rows in seed_rows])),
+            "best_return": float(np.mean([best_within(rows, budget_s) for rows in seed_rows])),
             "x_velocity_at_budget": float(ends[:, 3].mean()),
             "env_steps_at_budget": float(ends[:, 1].mean()),
         }
@@ -242,7 +246,7 @@ def table(env_name: str, runs: dict[str, list[np.ndarray]], budget_s: float) -> 
         if not seed_rows:
             continue
         ends = np.array([at_budget(rows, budget_s) for rows in seed_rows])
-        bests = np.array([rows[rows[:, 0] <= budget_s, 2].max(initial=-np.inf) for rows in seed_rows])
+        bests = np.array([best_within(rows, budget_s) for rows in seed_rows])
         firsts = [first_above(rows, threshold, budget_s) for rows in seed_rows]
         cells = [
             f"`{trainer}` ({LABELS[trainer]})",
