@@ -283,6 +283,7 @@ SWEEP_FILES = {
     "tune_discount": [],
     "tune_discount_ant": [],
     "tune_lr_schedule": [],
+    "tune_budget": [],
     "tune_window": [],
     "tune_layers": [],
     "tune_ppo": ["algo=ppo"],
