@@ -1,0 +1,3 @@
+- seed=0
+- +sweep=tune_budget
+- env=ant

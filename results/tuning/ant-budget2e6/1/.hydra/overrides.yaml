@@ -1,0 +1,3 @@
+- seed=1
+- +sweep=tune_budget
+- env=ant

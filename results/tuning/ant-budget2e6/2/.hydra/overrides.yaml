@@ -1,0 +1,3 @@
+- seed=2
+- +sweep=tune_budget
+- env=ant
