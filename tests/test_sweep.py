@@ -284,6 +284,7 @@ SWEEP_FILES = {
     "tune_discount_ant": [],
     "tune_lr_schedule": [],
     "tune_budget": [],
+    "tune_noise": [],
     "tune_window": [],
     "tune_layers": [],
     "tune_ppo": ["algo=ppo"],
