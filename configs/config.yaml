@@ -16,7 +16,7 @@ defaults:
 
 num_envs: 64            # parallel training environments
 total_timesteps: 2000000  # environment steps, summed over environments (rounded up to whole evaluation intervals);
-                          # 2e6 fills the README's 15 minutes on 2 cores (docs/tuning.md, step 10)
+                          # 2e6 rather than 1e6: the first command's 15 minutes (docs/tuning.md, step 10)
 seed: 0
 resume: null            # RUN_DIR: continue that run from its newest valid checkpoint (README.md)
 
