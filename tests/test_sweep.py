@@ -284,6 +284,7 @@ SWEEP_FILES = {
     "tune_discount_ant": [],
     "tune_lr_schedule": [],
     "tune_budget": [],
+    "tune_batch": [],
     "tune_noise": [],
     "tune_window": [],
     "tune_layers": [],
