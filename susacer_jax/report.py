@@ -904,6 +904,15 @@ def time_scale_table(rows: list[dict]) -> list[str]:
     return lines
 
 
+def runs_per_k(members: Sequence[GroupStats]) -> str:
+    """The legend's count of runs: "n=3 per k" where every k has as many, else each k's count ("n=3 at k=1, 1 at
+    k=10"), so that a k with fewer seeds is not read as having the others' count."""
+    counts = [len(m.runs) for m in members]
+    if len(set(counts)) == 1:
+        return f"n={counts[0]} per k"
+    return "n=" + ", ".join(f"{n} at k={m.key.time_scale}" for n, m in zip(counts, members, strict=True))
+
+
 def plot_time_scale(stats: Sequence[GroupStats], path: Path, title: str) -> Path:
     """Final return against k (log axis), one line per setting that ran at two or more k (the table's settings):
     the mean over runs with the bootstrap 95% interval of the mean as error bars."""
@@ -917,7 +926,7 @@ def plot_time_scale(stats: Sequence[GroupStats], path: Path, title: str) -> Path
         bands = [statistics.mean_interval_band(m.finals[:, None]) for m in members]
         low = np.array([b[0][0] for b in bands])
         high = np.array([b[1][0] for b in bands])
-        label = members[0].label.rsplit(" k=", 1)[0] + f" (n={min(len(m.runs) for m in members)} per k)"
+        label = f"{members[0].label.rsplit(' k=', 1)[0]} ({runs_per_k(members)})"
         ax.errorbar(ks, means, yerr=[np.maximum(means - low, 0), np.maximum(high - means, 0)], marker="o",
                     capsize=4, label=label)
     ax.set_xscale("log")

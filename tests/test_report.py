@@ -6,6 +6,7 @@ import math
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -334,6 +335,16 @@ def test_budget_report_counts_runs_that_reached_each_budget_and_labels_the_paper
     assert "at the paper's budget (3e6 steps, not 100000)" in text and "| 3000000 | 2551 ± 67 |" in text
     assert (page.parent / "results" / "curves_hopper_pybullet_100000.png").read_bytes().startswith(PNG_MAGIC)
     assert "](results/curves_hopper_pybullet_300000.png)" in text
+
+
+def test_the_time_scale_legend_counts_runs_at_each_k():
+    """A k with fewer seeds than another is named with its own count, not the smallest count for every k (stand-ins
+    with only the two fields the label reads: ``runs`` and ``key.time_scale``)."""
+    def group(k, seeds):
+        return SimpleNamespace(runs=[None] * seeds, key=SimpleNamespace(time_scale=k))
+
+    assert report.runs_per_k([group(1, 3), group(10, 3)]) == "n=3 per k"
+    assert report.runs_per_k([group(1, 3), group(10, 1)]) == "n=3 at k=1, 1 at k=10"
 
 
 def test_time_scaled_runs_share_one_clock_and_are_reported_against_k(tmp_path):
