@@ -1,8 +1,14 @@
-"""Provenance of a run: "-dirty" means the code that makes its numbers differs from the commit, nothing else."""
+"""Provenance of a run: "-dirty" means the code that makes its numbers differs from the commit, nothing else; the
+summary names the code each part of a run started with."""
 
+import json
 import subprocess
 
-from susacer_jax.run.provenance import CODE_PATHS, REPO, code_version
+from conftest import QUIET, cell_overrides, compose_config
+
+from susacer_jax.run import checkpoint, loop
+from susacer_jax.run.loop import train
+from susacer_jax.run.provenance import CODE_PATHS, REPO, code_version, resumed_code
 
 
 def _git(repo, *args):
@@ -38,3 +44,33 @@ def test_the_default_checkout_is_the_one_holding_the_code_paths():
     CODE_PATHS would name nothing there and no run would ever read "-dirty"."""
     assert (REPO / "pyproject.toml").is_file()
     assert all((REPO / path).exists() for path in CODE_PATHS)
+
+
+def test_a_resumed_run_names_each_version_that_ran_it():
+    assert resumed_code("aaaa", "aaaa") == "aaaa"
+    assert resumed_code("aaaa", "bbbb") == "aaaa, resumed at bbbb"
+    assert resumed_code("aaaa, resumed at bbbb", "bbbb") == "aaaa, resumed at bbbb"
+    assert resumed_code("aaaa, resumed at bbbb", "aaaa") == "aaaa, resumed at bbbb, resumed at aaaa"
+    assert resumed_code(None, "bbbb") == "not recorded, resumed at bbbb"
+
+
+def test_the_summary_names_the_code_at_the_start_of_each_part_not_at_the_end(tmp_path, monkeypatch):
+    """code_version is replaced (what it isolates: a commit made while the run trains) by versions that change
+    after the first call of each process; the summary must name the first one of each part."""
+    def versions(*names):
+        calls = iter(names)
+        return lambda: next(calls, "committed-while-it-ran")
+
+    overrides = cell_overrides("spring", "susacer")
+    run = tmp_path / "run"
+    monkeypatch.setattr(loop, "code_version", versions("aaaa"))
+    train(compose_config(*overrides), run, log=QUIET)
+    assert json.loads((run / "summary.json").read_text())["code"] == "aaaa"
+
+    stopped = tmp_path / "stopped"
+    monkeypatch.setattr(loop, "code_version", versions("aaaa"))
+    train(compose_config(*overrides, "checkpoint.stop_after=0.001"), stopped, log=QUIET)
+    monkeypatch.setattr(loop, "code_version", versions("bbbb"))
+    task = [f"resume={stopped}", "checkpoint.stop_after=null"]
+    train(checkpoint.resume_config(stopped, task, compose_config(*overrides, *task)), stopped, log=QUIET)
+    assert json.loads((stopped / "summary.json").read_text())["code"] == "aaaa, resumed at bbbb"

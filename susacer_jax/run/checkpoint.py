@@ -56,7 +56,7 @@ class Checkpoint(NamedTuple):
 
     path: Path
     step: int
-    loop: dict  # chunk, evaluations, metrics, train_s, eval_s, wall_s
+    loop: dict  # chunk, evaluations, metrics, train_s, eval_s, wall_s, code (the provenance of the run so far)
     replay: bool
 
 

@@ -50,6 +50,18 @@ def now() -> str:
     return datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
-def provenance() -> dict[str, str]:
-    """{"code": commit, "cpu": CPU, "finished": UTC time} of a run ending now."""
-    return {"code": code_version(), "cpu": cpu_description(), "finished": now()}
+def resumed_code(before: str | None, now: str) -> str:
+    """The code of a run whose earlier part ran ``before`` (None: its checkpoint predates this record) and which
+    resumes under ``now``: "<before>, resumed at <now>" where the two differ, so a summary names every version
+    that made its numbers."""
+    before = "not recorded" if before is None else before
+    last = before.rsplit("resumed at ", 1)[-1]
+    return before if last == now else f"{before}, resumed at {now}"
+
+
+def provenance(code: str) -> dict[str, str]:
+    """{"code": ``code``, "cpu": CPU, "finished": UTC time} of a run ending now.
+
+    ``code`` is taken when the run starts (``code_version()``, then ``resumed_code`` at each resume), not here: a
+    commit made while a run goes on changes nothing the run computes, and at its end would name code it never ran."""
+    return {"code": code, "cpu": cpu_description(), "finished": now()}
