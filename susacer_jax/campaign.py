@@ -471,20 +471,32 @@ def status_rows(campaign: Campaign) -> list[dict]:
             word = f"partial at step {state.step}"
         else:
             word = "not started"
-        rows.append({"point": point.name, "state": word, "step": start,
+        rows.append({"point": point.name, "setting": point.run_dir.parent.name, "state": word, "step": start,
                      "budget": point.env_steps, "steps_per_s": state.steps_per_s})
     return rows
 
 
+def eta_rates(rows: Sequence[dict]) -> list[float | None]:
+    """The env steps/s the ETA assumes for each row's remaining steps (rows of ``status_rows``): the mean rate of the
+    finished runs of its setting (the same point at other seeds), measured over whole runs; else its own rate so
+    far; else the mean of every measured rate. A run's own early rate misleads: its first chunks may fill the replay
+    buffer without updating, several times faster than the rest of the run."""
+    measured = [r["steps_per_s"] for r in rows if r["steps_per_s"]]
+    fallback = sum(measured) / len(measured) if measured else None
+    finished: dict[str, list[float]] = {}
+    for r in rows:
+        if r["state"] == "done" and r["steps_per_s"]:
+            finished.setdefault(r["setting"], []).append(r["steps_per_s"])
+    siblings = {setting: sum(rates) / len(rates) for setting, rates in finished.items()}
+    return [siblings.get(r["setting"]) or r["steps_per_s"] or fallback for r in rows]
+
+
 def status_text(campaign: Campaign) -> str:
     rows = status_rows(campaign)
-    rates = [r["steps_per_s"] for r in rows if r["steps_per_s"]]
-    rate = sum(rates) / len(rates) if rates else None
     width = max(len(r["point"]) for r in rows)
     lines = [f"campaign {campaign.name} | {campaign.root} | {campaign.workers} worker(s)"]
     remaining_s = 0.0
-    for r in rows:
-        step_rate = r["steps_per_s"] or rate
+    for r, step_rate in zip(rows, eta_rates(rows), strict=True):
         left = r["budget"] - r["step"] if r["state"] != "done" else 0
         remaining_s += left / step_rate if step_rate else math.nan
         rate_text = f"{r['steps_per_s']:.0f} env steps/s" if r["steps_per_s"] else ""

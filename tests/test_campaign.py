@@ -197,3 +197,17 @@ def test_slurm_submission_chains_a_points_jobs(finished, tmp_path):
     assert (point.run_dir / "evaluations.csv").read_text() == (finished.points[0].run_dir /
                                                                "evaluations.csv").read_text()
     assert campaign_lib.submit_slurm(campaign, {}, log=QUIET, cluster="debug") == []  # nothing left to submit
+
+
+def test_the_eta_assumes_a_settings_finished_rate_over_a_running_runs_early_one():
+    """A run's first chunks may fill its replay buffer without updating: its rate so far is no guide to the rest,
+    while the finished runs of its setting measured a whole run."""
+    def row(setting, state, rate):
+        return {"setting": setting, "state": state, "steps_per_s": rate}
+
+    rows = [row("slow", "done", 140.0), row("slow", "done", 160.0), row("slow", "running, at step 100", 1100.0),
+            row("slow", "not started", None), row("fast", "running, at step 100", 700.0),
+            row("other", "not started", None)]
+    mean = (140 + 160 + 1100 + 700) / 4
+    assert campaign_lib.eta_rates(rows) == [150.0, 150.0, 150.0, 150.0, 700.0, mean]
+    assert campaign_lib.eta_rates([row("a", "not started", None)]) == [None]
