@@ -1,0 +1,5 @@
+- seed=3
+- +sweep=tune_noise
+- env=hopper
+- algo.gamma=0.997
+- algo.sigma0=0.8
