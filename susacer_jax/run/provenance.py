@@ -50,13 +50,13 @@ def now() -> str:
     return datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
-def resumed_code(before: str | None, now: str) -> str:
+def resumed_code(before: str | None, current: str) -> str:
     """The code of a run whose earlier part ran ``before`` (None: its checkpoint predates this record) and which
-    resumes under ``now``: "<before>, resumed at <now>" where the two differ, so a summary names every version
-    that made its numbers."""
+    resumes under ``current``: "<before>, resumed at <current>" where the two differ, so a summary names every
+    version that made its numbers."""
     before = "not recorded" if before is None else before
     last = before.rsplit("resumed at ", 1)[-1]
-    return before if last == now else f"{before}, resumed at {now}"
+    return before if last == current else f"{before}, resumed at {current}"
 
 
 def provenance(code: str) -> dict[str, str]:
