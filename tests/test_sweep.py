@@ -285,6 +285,7 @@ SWEEP_FILES = {
     "tune_lr_schedule": [],
     "tune_budget": [],
     "tune_batch": [],
+    "tune_widths": [],
     "tune_noise": [],
     "tune_window": [],
     "tune_layers": [],
