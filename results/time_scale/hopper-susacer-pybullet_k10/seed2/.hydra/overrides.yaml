@@ -1,0 +1,10 @@
+- experiment=paper_hopper
+- algo=susacer
+- seed=2
+- total_timesteps=100000
+- eval.episodes=5
+- env.time_scale=10
+- eval.interval=10000
+- checkpoint.keep=1
+- logger.progress=false
+- checkpoint.stop_after=null
