@@ -263,7 +263,7 @@ class PointState:
     step: int  # env steps a resumed run would start from (the end of the run, once it has finished)
     finished: bool  # summary.json is there: the run ended at ``step``
     running: bool  # a campaign process is training it now
-    steps_per_s: float | None  # its training rate so far (train_s of metrics.csv), if it trained a chunk
+    steps_per_s: float | None  # its env steps per wall second so far (wall_s of metrics.csv), if it trained a chunk
     checkpoint: int | None = None  # the step of its newest valid checkpoint, if it has one
 
     def resumes_from(self, target: int) -> int:
@@ -311,7 +311,9 @@ def _running(run_dir: Path) -> bool:
 
 
 def _rate(run_dir: Path) -> float | None:
-    """Env steps per second of training (evaluation, compilation and start-up excluded) over the last sitting."""
+    """Env steps per second of wall time from the first evaluation interval's end to the last one's, over every
+    sitting (``wall_s`` adds them up). Evaluations count, as an ETA must; the first interval is left out, as its
+    wall time holds compilation and start-up."""
     try:
         lines = (run_dir / "metrics.csv").read_text().splitlines()
     except OSError:
