@@ -6,6 +6,10 @@
 #   python -m susacer_jax.train -m +sweep=tune_ppo_entropy env=ant algo=ppo num_envs=64 total_timesteps=6000000 \
 #       eval.interval=250000 hydra.sweep.dir=results/tuning/ant-ppo-entropy
 #   python -m susacer_jax.report results/tuning/ant-ppo-entropy --out /tmp/tuning
+# A larger bonus, with 0.01 (the ant setting) as the control in a program of the same width (the command line's
+# grid takes precedence over the file's):
+#   python -m susacer_jax.train -m +sweep=tune_ppo_entropy env=ant algo=ppo num_envs=64 total_timesteps=6000000 \
+#       eval.interval=250000 algo.entropy_coef=0.01,0.02 hydra.sweep.dir=results/tuning/ant-ppo-entropy0.02
 defaults:
   - default
   - override /tuned@algo: null   # tuning starts from configs/algo/, so its stored runs reproduce
