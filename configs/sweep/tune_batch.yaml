@@ -8,5 +8,9 @@
 #       hydra.sweep.dir=results/tuning/hopper-batch128
 #   python -m susacer_jax.train -m +sweep=tune_batch env=hopper algo.gamma=0.997 algo.batch_size=512 \
 #       hydra.sweep.dir=results/tuning/hopper-batch512
+# Twice the batch at half the gradient steps, so the samples drawn per env step (and about the cost) are the
+# control's:
+#   python -m susacer_jax.train -m +sweep=tune_batch env=hopper algo.gamma=0.997 algo.batch_size=512 \
+#       algo.updates_per_step=0.03125 hydra.sweep.dir=results/tuning/hopper-batch512-ups0.03125
 defaults:
   - tune_lr_schedule
