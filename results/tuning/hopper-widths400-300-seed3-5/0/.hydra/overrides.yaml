@@ -1,0 +1,4 @@
+- seed=3
+- +sweep=tune_widths
+- env=hopper
+- algo.gamma=0.997
