@@ -1,0 +1,5 @@
+- seed=3
+- +sweep=tune_batch
+- env=hopper
+- algo.gamma=0.997
+- algo.batch_size=512

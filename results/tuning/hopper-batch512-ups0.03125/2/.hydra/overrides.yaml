@@ -1,0 +1,6 @@
+- seed=2
+- +sweep=tune_batch
+- env=hopper
+- algo.gamma=0.997
+- algo.batch_size=512
+- algo.updates_per_step=0.03125
