@@ -1,0 +1,8 @@
+- seed=1
+- algo.entropy_coef=0.02
+- +sweep=tune_ppo_entropy
+- env=ant
+- algo=ppo
+- num_envs=64
+- total_timesteps=6000000
+- eval.interval=250000
