@@ -312,8 +312,8 @@ def _running(run_dir: Path) -> bool:
 
 def _rate(run_dir: Path) -> float | None:
     """Env steps per second of wall time from the first evaluation interval's end to the last one's, over every
-    sitting (``wall_s`` adds them up). Evaluations count, as an ETA must; the first interval is left out, as its
-    wall time holds compilation and start-up."""
+    sitting (``wall_s`` adds them up). Evaluations count, as an ETA must; the first interval is left out once a
+    second has ended, as its wall time holds compilation and start-up."""
     try:
         lines = (run_dir / "metrics.csv").read_text().splitlines()
     except OSError:
