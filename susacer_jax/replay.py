@@ -74,7 +74,8 @@ def init_replay(capacity_per_env: int, example: Transition) -> ReplayState:
 
 
 def replay_bytes(replay: ReplayState) -> int:
-    """Memory held by the stored arrays."""
+    """Memory held by the stored arrays; also of a buffer that exists only as shapes (``jax.eval_shape``), so that
+    its size is known before it is allocated."""
     return sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(replay.data))
 
 

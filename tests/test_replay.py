@@ -275,6 +275,82 @@ def test_replay_bytes_by_hand():
     # 44 * 2 envs * 10 rows = 880
     assert replay.replay_bytes(state) == 880
     assert int(state.size) == 0 and int(state.cursor) == 0
+    # The same from the buffer's shapes alone, before anything is allocated (the memory check reads these).
+    assert replay.replay_bytes(jax.eval_shape(lambda e: replay.init_replay(10, e), example)) == 880
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# whether the buffer fits in memory (susacer_jax/run/plan.py check_memory, device_memory)
+# ---------------------------------------------------------------------------------------------------------------
+
+
+def _tiny_agent(algo, *overrides):
+    from conftest import ALGOS, compose_config
+
+    from susacer_jax.run.plan import build_agent, make_env, plan_run
+
+    cfg = compose_config(*ALGOS[algo], *overrides)
+    plan = plan_run(cfg)
+    env = make_env(cfg, cfg.num_envs)
+    return plan, build_agent(plan, env), env
+
+
+def test_a_buffer_larger_than_the_memory_stops_naming_the_field_and_what_fits():
+    from susacer_jax.config import ConfigError
+    from susacer_jax.run.plan import check_memory
+
+    plan, agent, env = _tiny_agent("susacer")  # inverted pendulum, 4 envs, buffer_size 4000
+    # Per env and row: obs and next_obs 4 * 4 each, action 1 * 4, reward 4, 4 bools, log_prob 4, p 4 = 52 bytes;
+    # 1000 rows per env * 4 envs * 52 = 208000 bytes of replay.
+    state = jax.eval_shape(agent.init, jax.random.PRNGKey(0), plan.hyper)
+    assert replay.replay_bytes(state.replay) == 208_000
+    total = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(state))
+    check_memory(plan, agent, env, memory=(total, "a device of exactly that size"))  # fits: nothing raised
+    check_memory(plan, agent, env, memory=(None, "a device that reports nothing"))  # unknown: not checked
+    with pytest.raises(ConfigError) as error:
+        check_memory(plan, agent, env, memory=(total - 1, "a test device"))
+    # One byte short: one row of 4 envs less fits, 3996 rows in all.
+    message = str(error.value)
+    assert message.startswith("algo.buffer_size=4000 needs 208000 bytes (")
+    assert f"{total} with the rest of the train state, more than the {total - 1} bytes of a test device" in message
+    assert message.endswith("; algo.buffer_size <= 3996 fits") and "\n" not in message
+    with pytest.raises(ConfigError, match="no buffer of num_envs=4 rows or more fits"):
+        check_memory(plan, agent, env, memory=(total - 208_000 + 51, "a test device"))
+
+
+def test_training_with_a_buffer_beyond_the_hosts_memory_stops_before_anything_is_written(tmp_path):
+    from conftest import ALGOS, compose_config
+
+    from susacer_jax.config import ConfigError
+    from susacer_jax.run.loop import train
+
+    # 1e10 rows per env of 52 bytes: 2 TB, more than any test machine's memory. Without the check, the train
+    # state's allocation would fail inside XLA (or the host's memory would run out).
+    for algo in ("susacer", "sac"):
+        cfg = compose_config(*ALGOS[algo], "algo.buffer_size=40000000000")
+        with pytest.raises(ConfigError, match=r"^algo\.buffer_size=40000000000 needs 2080000000000 bytes .* of the "
+                                              r"host's physical memory; algo\.buffer_size <= \d+ fits$"):
+            train(cfg, tmp_path / algo, log=lambda *_: None)
+        assert not (tmp_path / algo).exists()
+
+
+def test_device_memory_reads_an_accelerators_limit_and_the_hosts_memory_for_cpus():
+    from susacer_jax.run.plan import device_memory
+
+    class Accelerator:
+        platform, id = "gpu", 0
+
+        def __init__(self, stats):
+            self.stats = stats
+
+        def memory_stats(self):
+            return self.stats
+
+    assert device_memory([Accelerator({"bytes_limit": 80 * 2**30, "bytes_in_use": 0})]) == (
+        80 * 2**30, "gpu device 0 (bytes_limit of its memory_stats)")
+    assert device_memory([Accelerator(None)])[0] is None
+    limit, where = device_memory(jax.devices("cpu"))
+    assert where == "the host's physical memory" and limit > 2**28
 
 
 @pytest.mark.parametrize("capacity, writes", [(4, 4), (4, 9)])

@@ -1,16 +1,22 @@
 """From a composed config to what a run needs: every field checked, the algorithm's static config and swept
 ``Hyper``, the loop's step counts (``plan_run``), and the agent on an env (``build_agent``).
 
-Every check runs before any environment is built or anything compiles, and fails with one line that names the
-field and what is allowed (``susacer_jax.config.ConfigError``).
+Every check of a field runs before any environment is built or anything compiles, and fails with one line that
+names the field and what is allowed (``susacer_jax.config.ConfigError``). The one check that needs the env, whether
+the replay buffer fits in memory (``check_memory``), runs in ``build_agent``: after the env is built, before the
+train state is allocated or anything compiles.
 """
 
 import dataclasses
 import math
+import os
+from collections.abc import Sequence
 from typing import Any
 
+import jax
+
 import envs
-from susacer_jax import time_scale
+from susacer_jax import replay, time_scale
 from susacer_jax.algos import lookup
 from susacer_jax.config import ConfigError, number, value_at
 
@@ -70,5 +76,54 @@ def make_env(cfg: Any, num_envs: int, spread: bool = False) -> envs.VecEnv:
 
 
 def build_agent(plan: RunPlan, env: envs.VecEnv):
-    """The agent of a run (its algorithm on ``env``); train, evaluate and render all build it here."""
-    return lookup(plan.algo_name).make(env, plan.algo)
+    """The agent of a run (its algorithm on ``env``); train, evaluate and render all build it here. Its train state
+    must fit in memory (``check_memory``)."""
+    agent = lookup(plan.algo_name).make(env, plan.algo)
+    check_memory(plan, agent, env)
+    return agent
+
+
+def device_memory(devices: Sequence[jax.Device] | None = None) -> tuple[int | None, str]:
+    """(bytes, where they are) that a train state on ``devices[0]`` (default: JAX's default devices) may take: an
+    accelerator's ``bytes_limit`` (``memory_stats()``, the pool JAX's allocator may use), or for CPU devices, which
+    share the host's memory and report none, the host's physical memory (None where unknown). Physical rather
+    than available memory: the check then refuses only what can never fit, and does not depend on what else runs."""
+    device = (devices or jax.devices())[0]
+    if device.platform == "cpu":
+        try:
+            return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"), "the host's physical memory"
+        except (AttributeError, OSError, ValueError):
+            return None, "the host's memory"
+    limit = (device.memory_stats() or {}).get("bytes_limit")
+    return limit, f"{device.platform} device {device.id} (bytes_limit of its memory_stats)"
+
+
+def check_memory(plan: RunPlan, agent: Any, env: envs.VecEnv, memory: tuple[int | None, str] | None = None) -> None:
+    """ConfigError naming ``algo.buffer_size``, with the bytes it needs and the largest size that fits, when the
+    train state of an algorithm with a replay buffer is larger than ``memory`` (default: ``device_memory()``): a
+    buffer that cannot fit stops here, before anything is allocated or compiled, rather than failing inside XLA's
+    allocator after minutes of compilation. The bytes come from the state's shapes (``jax.eval_shape`` traces
+    ``init`` and allocates nothing). The whole state counts, on one device: an accelerator holds it whole (nothing
+    is split there), and CPU devices that split it share the host's memory."""
+    capacity = getattr(plan.algo, "capacity_per_env", None)
+    if capacity is None:  # no replay (PPO)
+        return
+    limit, where = device_memory() if memory is None else memory
+    if limit is None:
+        return
+    shapes = jax.eval_shape(agent.init, jax.random.PRNGKey(0), plan.hyper)
+    buffer = replay.replay_bytes(shapes.replay)
+    total = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(shapes))
+    if total <= limit:
+        return
+    rows = capacity * env.num_envs
+    row_bytes = buffer // rows
+    fitting = (limit - (total - buffer)) // row_bytes // env.num_envs * env.num_envs
+    scaled = f" (as env.time_scale={env.time_scale} scales it)" if env.time_scale > 1 else ""
+    fits = (f"algo.buffer_size <= {fitting} fits" if fitting >= env.num_envs else
+            f"no buffer of num_envs={env.num_envs} rows or more fits beside the rest of the train state")
+    raise ConfigError(
+        f"algo.buffer_size={rows}{scaled} needs {buffer} bytes ({buffer / 2**30:.2f} GiB: {capacity} rows per env x "
+        f"num_envs={env.num_envs} x {row_bytes} bytes), {total} with the rest of the train state, more than the "
+        f"{limit} bytes of {where}; {fits}"
+    )
