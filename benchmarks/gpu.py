@@ -209,6 +209,9 @@ def run_cell(backend: str, num_envs: int, trainer: str, seed: int, args) -> dict
         error = str(failure)
     except Exception as failure:  # noqa: BLE001 -- an allocation failure on the device is a result, kept as one line
         error = f"{type(failure).__name__}: {str(failure).splitlines()[0] if str(failure) else ''}"
+    finally:
+        jax.monitoring.unregister_event_duration_listener(on_duration)
+        jax.monitoring.unregister_event_listener(on_event)
     rows = np.array(clock.rows, dtype=np.float64).reshape(-1, 4)
     stats = jax.devices()[0].memory_stats() or {}
     device = jax.devices()[0]

@@ -109,6 +109,24 @@ def test_the_rules_replay_at_4096_ant_envs_needs_16_9_gb_and_stops_on_a_smaller_
         check_memory(plan, agent, env, memory=(12 * 2**30, "a 16 GB GPU's default pool"))
 
 
+def test_a_run_that_stops_with_an_error_keeps_the_line_and_writes_no_curve(tmp_path, monkeypatch):
+    import argparse
+
+    from susacer_jax.config import ConfigError
+
+    line = "algo.buffer_size=64000000 needs 16896000000 bytes (...)"
+
+    def refused(*_):
+        raise ConfigError(line)
+
+    monkeypatch.setattr(wall_clock, "run_ours", refused)
+    args = argparse.Namespace(env="ant", budget_s=60.0, out=str(tmp_path), ppo_steps=6_000_000, tiny=False)
+    figures = gpu.run_cell("mjx", 4096, "susacer", 0, args)
+    assert figures["error"] == line and figures["evaluations"] == 0 and figures["env_steps_per_s"] is None
+    assert "algo.buffer_size=64000000" in figures["settings"]["overrides"]
+    assert not list(tmp_path.rglob("*.csv"))
+
+
 def _script(out, *flags):
     """benchmarks/gpu.py as its documentation runs it: its JSON line and its stderr."""
     done = subprocess.run([sys.executable, "benchmarks/gpu.py", "--out", str(out), *flags], cwd=ROOT,
