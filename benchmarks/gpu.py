@@ -142,6 +142,11 @@ def steps_per_s_while_learning(rows: np.ndarray) -> float | None:
     return float((rows[-1, 1] - rows[1, 1]) / (rows[-1, 0] - rows[1, 0]))
 
 
+def finite(value: float) -> float | None:
+    """``value``, or None (JSON's null) where it is NaN or infinite: no evaluation within the budget."""
+    return float(value) if math.isfinite(value) else None
+
+
 def run_brax_ppo(env_name: str, backend: str, seed: int, settings: dict, clock: wall_clock.Clock) -> None:
     """Brax's PPO with ``settings`` (:func:`brax_ppo_settings`) on Brax's ``env_name`` with ``backend``, stopped at
     the budget; evaluated on 5 mean-action episodes."""
@@ -190,8 +195,6 @@ def run_cell(backend: str, num_envs: int, trainer: str, seed: int, args) -> dict
         if event == CACHE_HIT_EVENT:
             compiling["compile_cache_hits"] += 1
 
-    jax.monitoring.register_event_duration_secs_listener(on_duration)
-    jax.monitoring.register_event_listener(on_event)
     if trainer == "brax_ppo":
         settings = brax_ppo_settings(num_envs, args.tiny)
     else:
@@ -200,6 +203,8 @@ def run_cell(backend: str, num_envs: int, trainer: str, seed: int, args) -> dict
                                         tiny_overrides(trainer, num_envs) if args.tiny else [])}
     clock = wall_clock.Clock(args.budget_s)
     error = None
+    jax.monitoring.register_event_duration_secs_listener(on_duration)
+    jax.monitoring.register_event_listener(on_event)
     try:
         if trainer == "brax_ppo":
             run_brax_ppo(args.env, backend, seed, settings, clock)
@@ -219,8 +224,8 @@ def run_cell(backend: str, num_envs: int, trainer: str, seed: int, args) -> dict
         "backend": backend, "num_envs": num_envs, "trainer": trainer, "seed": seed,
         "device": f"{device.platform}: {device.device_kind}", "devices": len(jax.devices()),
         "env_steps_per_s": steps_per_s_while_learning(rows),
-        "return_at_budget": float(wall_clock.at_budget(rows, args.budget_s)[2]) if len(rows) else None,
-        "best_return": float(wall_clock.best_within(rows, args.budget_s)) if len(rows) else None,
+        "return_at_budget": finite(wall_clock.at_budget(rows, args.budget_s)[2]) if len(rows) else None,
+        "best_return": finite(wall_clock.best_within(rows, args.budget_s)) if len(rows) else None,
         "env_steps": int(rows[-1, 1]) if len(rows) else 0, "wall_s": float(rows[-1, 0]) if len(rows) else None,
         "evaluations": len(rows), "first_eval_s": float(rows[0, 0]) if len(rows) else None,
         **{k: round(v, 2) if isinstance(v, float) else v for k, v in compiling.items()},
