@@ -1,9 +1,16 @@
 """Golden runs: tiny fixed-seed runs of every algorithm on a Brax and a PyBullet env, against the files they wrote
-when they were stored (tests/golden/<case>/). A change that alters any number of a run fails here, so a refactor
-keeps every stored result valid (results/ holds runs of the same code paths at full size).
+when they were stored (tests/golden/<profile>/<case>/). A change that alters any number of a run fails here, so a
+refactor keeps every stored result valid (results/ holds runs of the same code paths at full size).
 
 A change that must alter numbers stores new golden files in its own commit, saying why and which stored results
 it invalidates: ``SUSACER_WRITE_GOLDEN=1 python -m pytest tests/test_golden.py`` rewrites them.
+
+The files are kept per CPU profile, ``tests/golden/<profile>/<case>/``: the vector extensions the CPU has
+(``provenance.cpu_extensions``: ``avx2``, ``avx2_avx512f``, ...). XLA's CPU runtime picks its kernels by them, so one
+program rounds differently in its last digits on an AVX2 and an AVX-512 machine (relative differences of 1e-7 to
+3e-5 in the losses, which a tiny run carries into its evaluations). On a CPU of a profile with no files yet, write
+them from a clean checkout of the last commit whose goldens passed on another profile (``git worktree add``), never
+from a working tree with changes: so they are the same program's numbers.
 """
 
 import csv
@@ -15,8 +22,11 @@ import pytest
 from conftest import TINY, compose_config
 
 from susacer_jax.run.loop import train
+from susacer_jax.run.provenance import cpu_extensions
 
-GOLDEN = Path(__file__).resolve().parent / "golden"
+GOLDEN_ROOT = Path(__file__).resolve().parent / "golden"
+PROFILE = "_".join(cpu_extensions()) or "baseline"
+GOLDEN = GOLDEN_ROOT / PROFILE
 WRITE = os.environ.get("SUSACER_WRITE_GOLDEN") == "1"
 TIMING = {"wall_s", "train_s"}  # wall-clock columns of metrics.csv: never the same twice
 
@@ -65,6 +75,10 @@ def test_a_tiny_run_writes_its_golden_files(case, tmp_path):
             writer.writeheader()
             writer.writerows(rows)
         pytest.skip(f"wrote {golden}")
+    if not golden.is_dir():
+        known = ", ".join(sorted(p.name for p in GOLDEN_ROOT.iterdir() if p.is_dir()))
+        pytest.fail(f"no golden files for this CPU's profile {PROFILE!r} (stored: {known}); write them from a clean "
+                    "checkout of the last commit whose goldens passed (this module's docstring)")
     # Every stored column is still written with the same values, to the digit (new columns may stand beside them).
     for name in ("evaluations.csv", "metrics.csv"):
         ours, stored = _rows(run_dir / name), _rows(golden / name)

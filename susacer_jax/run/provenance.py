@@ -8,18 +8,35 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[2]  # the checkout: susacer_jax/run/provenance.py is two folders down
 
 
-def cpu_description() -> str:
-    """"<model name>, <cores> cores, <vector extensions>" from /proc/cpuinfo ("unknown" where it is missing)."""
+# The vector extensions that change a CPU's float results: XLA's CPU runtime picks its kernels by them, so the same
+# program on the same inputs rounds differently (in the last digits) on an AVX2 and an AVX-512 machine.
+VECTOR_EXTENSIONS = ("avx2", "avx512f", "amx_tile")
+
+
+def _cpuinfo() -> tuple[dict[str, str], str] | None:
     try:
         text = Path("/proc/cpuinfo").read_text()
     except OSError:
-        return "unknown"
+        return None
     fields = dict(line.split(":", 1) for line in text.splitlines() if ":" in line)
-    fields = {key.strip(): value.strip() for key, value in fields.items()}
-    flags = set(fields.get("flags", "").split())
-    extensions = [name for name in ("avx2", "avx512f", "amx_tile") if name in flags]
+    return {key.strip(): value.strip() for key, value in fields.items()}, text
+
+
+def cpu_extensions() -> list[str]:
+    """Which of VECTOR_EXTENSIONS this CPU has (empty where /proc/cpuinfo is missing)."""
+    info = _cpuinfo()
+    flags = set(info[0].get("flags", "").split()) if info else set()
+    return [name for name in VECTOR_EXTENSIONS if name in flags]
+
+
+def cpu_description() -> str:
+    """"<model name>, <cores> cores, <vector extensions>" from /proc/cpuinfo ("unknown" where it is missing)."""
+    info = _cpuinfo()
+    if info is None:
+        return "unknown"
+    fields, text = info
     cores = text.count("processor\t:")
-    return f"{fields.get('model name', 'unknown')}, {cores} cores, {'/'.join(extensions) or 'no avx2'}"
+    return f"{fields.get('model name', 'unknown')}, {cores} cores, {'/'.join(cpu_extensions()) or 'no avx2'}"
 
 
 # What makes a run's numbers: a change here marks the run "-dirty". Results, docs, tests and benchmarks do not: a
