@@ -66,3 +66,39 @@ def mean_interval_band(values: np.ndarray, **kwargs) -> tuple[np.ndarray, np.nda
     bands = [interval((values[:, t],), np.mean, **kwargs) for t in range(values.shape[1])]
     low, high = (np.array(b) for b in zip(*bands, strict=True)) if bands else (np.array([]), np.array([]))
     return low, high
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Welch's t-test, one-sided: the secondary test of a pre-registered comparison, and the gap a number of seeds can
+# detect (its power, from the noncentral t with the Welch-Satterthwaite degrees of freedom).
+
+ALPHA = 0.05
+POWER = 0.8
+
+
+def welch_p(x: np.ndarray, y: np.ndarray) -> float:
+    """One-sided p-value of Welch's t-test that ``x``'s mean exceeds ``y``'s; nan with fewer than 2 values in
+    either sample or no spread in both."""
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    if x.size < 2 or y.size < 2 or (np.all(x == x[0]) and np.all(y == y[0])):
+        return float("nan")
+    return float(stats.ttest_ind(x, y, equal_var=False, alternative="greater").pvalue)
+
+
+def welch_power(gap: float, std_x: float, std_y: float, n_x: int, n_y: int, alpha: float = ALPHA) -> float:
+    """Probability that the one-sided Welch test at level ``alpha`` finds ``x`` ahead when its true mean is ``gap``
+    above ``y``'s, with sample standard deviations ``std_x``, ``std_y`` (ddof 1) and ``n_x``, ``n_y`` runs."""
+    vx, vy = std_x**2 / n_x, std_y**2 / n_y
+    scale = np.sqrt(vx + vy)
+    df = (vx + vy) ** 2 / (vx**2 / (n_x - 1) + vy**2 / (n_y - 1))
+    critical = stats.t.ppf(1 - alpha, df)
+    return float(stats.nct.sf(critical, df, gap / scale))
+
+
+def detectable_gap(std_x: float, std_y: float, n: int, alpha: float = ALPHA, power: float = POWER) -> float:
+    """The smallest true gap between two means that the one-sided Welch test at ``alpha`` detects with probability
+    ``power`` from ``n`` runs of each (``welch_power`` solved for the gap)."""
+    from scipy.optimize import brentq
+
+    scale = np.sqrt((std_x**2 + std_y**2) / n)
+    return float(brentq(lambda gap: welch_power(gap, std_x, std_y, n, n, alpha) - power, 0.0, 20 * scale))
