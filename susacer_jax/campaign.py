@@ -20,6 +20,11 @@ would no longer be the committed one). A partial run keeps only its newest check
 (``keep_checkpoints: true`` keeps it). Checkpoints stay out of git (.gitignore); every other file of a run is small
 and is meant to be committed.
 
+``checkpoint_root: DIR`` puts each point's checkpoints in ``DIR/<env>-<algo>[-<tag>]/seed<k>/`` (its runs get
+``checkpoint.dir``), outside the work tree. A checkout laid anew between sittings then loses only the uncommitted
+partial run folders, and each is rebuilt from its newest checkpoint (whose manifest holds its config.yaml and rows)
+before its job resumes; checkpoints of a run begun without the setting are moved there.
+
 The runs go through a plain pool of ``workers`` threads, each driving one ``train`` process pinned to its share of
 the cores: a JAX process fixes its CPU devices and XLA's thread pool (sized from the process's CPU affinity) when it
 starts, so every run is its own process, and the pool needs a deadline, a lock per point and per-slot pinning,
@@ -53,7 +58,8 @@ REPO = Path(__file__).resolve().parents[1]
 CAMPAIGN_DIR = REPO / "configs" / "campaign"
 RUNNING = "RUNNING"  # a run folder's marker while a campaign process trains it: the pid
 LOG = "train.log"  # each run's console output, appended by every sitting
-CAMPAIGN_KEYS = ("root", "workers", "stop_after", "finish_runs", "keep_checkpoints", "overrides", "grids")
+CAMPAIGN_KEYS = ("root", "workers", "stop_after", "finish_runs", "keep_checkpoints", "checkpoint_root", "overrides",
+                 "grids")
 GRID_KEYS = ("experiments", "algos", "seeds", "budget", "overrides", "tag")
 
 
@@ -71,6 +77,8 @@ class Point:
     # Env steps per budget step: env.time_scale=k with keep_in_seconds.budget counts a budget in control steps of
     # the env's own step, k env steps each (susacer_jax/time_scale.py).
     steps_per_budget: int = 1
+    # Where its checkpoints live (the campaign's checkpoint_root); None: in its run folder.
+    checkpoint_dir: Path | None = None
 
     @property
     def name(self) -> str:
@@ -133,6 +141,10 @@ def load(name_or_path: str, *, workers: int | None = None, stop_after: str | flo
     switches = {"campaign": {**spec, **({} if finish_runs is None else {"finish_runs": finish_runs})}}
     finish_runs = config.flag(switches, "campaign.finish_runs", missing=False)
     keep = config.flag(switches, "campaign.keep_checkpoints", missing=False)
+    checkpoints = spec.get("checkpoint_root")
+    if checkpoints is not None and (not isinstance(checkpoints, str) or not checkpoints.strip()):
+        raise ConfigError(f"campaign.checkpoint_root={checkpoints!r} must be a folder path (or null: each run's "
+                          "checkpoints in its run folder)")
     root = Path(root if root is not None else spec.get("root") or f"results/{path.stem}")
     if not root.is_absolute():
         root = REPO / root
@@ -157,6 +169,9 @@ def load(name_or_path: str, *, workers: int | None = None, stop_after: str | flo
         if (run_dir, target) not in seen:
             seen.add((run_dir, target))
             jobs.append(Job(points[run_dir], target))
+    if checkpoints is not None:  # each point's checkpoints in their own folder under it, named as its run folder
+        folder = Path(checkpoints).expanduser().absolute()
+        points = {d: dataclasses.replace(p, checkpoint_dir=folder / d.relative_to(root)) for d, p in points.items()}
     final = tuple(points.values())
     jobs = [Job(points[j.point.run_dir], j.target) for j in jobs]
     return Campaign(path.stem, root, workers, stop_after, finish_runs, keep, final, tuple(jobs))
@@ -277,13 +292,43 @@ class PointState:
 def point_state(point: Point) -> PointState:
     run_dir = point.run_dir
     summary = _read_json(run_dir / "summary.json")
-    saved = [s for s, path in checkpoint.checkpoint_steps(run_dir) if (path / checkpoint.MANIFEST).is_file()]
+    saved = [s for s, path in checkpoint.checkpoint_steps(run_dir, checkpoints_of(point))
+             if (path / checkpoint.MANIFEST).is_file()]
     newest = saved[0] if saved else None
     if summary is not None and "env_steps" in summary:
         step, finished = int(summary["env_steps"]), True
     else:
         step, finished = (newest or 0), False
     return PointState(step, finished, _running(run_dir), _rate(run_dir), newest)
+
+
+def checkpoints_of(point: Point) -> Path:
+    """The folder that holds a point's checkpoints: the campaign's place for it, unless that is empty and its run
+    folder records another one (a run started before the campaign named a checkpoint_root; ``gather_checkpoints``
+    moves them)."""
+    recorded = checkpoint.checkpoint_root(point.run_dir)
+    if point.checkpoint_dir is None or (not checkpoint.checkpoint_steps(point.run_dir, point.checkpoint_dir)
+                                        and checkpoint.checkpoint_steps(point.run_dir, recorded)):
+        return recorded
+    return point.checkpoint_dir
+
+
+def gather_checkpoints(point: Point, log: Callable[[str], Any]) -> None:
+    """Before a point's job: put its run folder back from its newest checkpoint if the folder is gone (a work tree
+    laid anew between sittings, the checkpoints kept outside it), and move checkpoints that sit elsewhere into the
+    campaign's place for them (the job's ``checkpoint.dir`` then records it)."""
+    if point.checkpoint_dir is None:
+        return
+    checkpoint.restore_run_folder(point.run_dir, point.checkpoint_dir, log)
+    source = checkpoints_of(point)
+    if source != point.checkpoint_dir and (point.run_dir / "config.yaml").is_file():
+        import shutil
+
+        point.checkpoint_dir.mkdir(parents=True, exist_ok=True)
+        for _, path in checkpoint.checkpoint_steps(point.run_dir, source):
+            shutil.move(str(path), str(point.checkpoint_dir / path.name))
+        checkpoint.record_dir(point.run_dir, point.checkpoint_dir)
+        log(f"{point.name}: checkpoints moved from {source} to {point.checkpoint_dir}")
 
 
 def _read_json(path: Path) -> dict | None:
@@ -311,9 +356,11 @@ def _running(run_dir: Path) -> bool:
 
 
 def _rate(run_dir: Path) -> float | None:
-    """Env steps per second of wall time from the first evaluation interval's end to the last one's, over every
-    sitting (``wall_s`` adds them up). Evaluations count, as an ETA must; the first interval is left out once a
-    second has ended, as its wall time holds compilation and start-up."""
+    """Env steps per second of wall time over the run's metrics rows, every sitting's included, with each sitting's
+    start-up left out. Evaluations and checkpoints count, as an ETA must. An interval's wall time beyond its
+    training time (``wall_s`` and ``train_s`` both add up over sittings) is its evaluation and checkpoint, plus, in
+    the first interval of each sitting, start-up and compilation: each interval's overhead is capped at the median
+    overhead, which keeps the first and drops the second."""
     try:
         lines = (run_dir / "metrics.csv").read_text().splitlines()
     except OSError:
@@ -321,15 +368,20 @@ def _rate(run_dir: Path) -> float | None:
     if len(lines) < 2:
         return None
     header = lines[0].split(",")
-    rows = [dict(zip(header, line.split(","), strict=False)) for line in lines[1:]]
     try:
-        first, last = rows[0], rows[-1]
-        steps, seconds = float(last["step"]), float(last["wall_s"])
-        if len(rows) > 1:  # the first chunk's wall time includes compilation
-            steps, seconds = steps - float(first["step"]), seconds - float(first["wall_s"])
-        return steps / seconds if seconds > 0 else None
+        rows = [dict(zip(header, line.split(","), strict=False)) for line in lines[1:]]
+        points = [(float(r["step"]), float(r["wall_s"]), float(r["train_s"])) for r in rows]
     except (KeyError, ValueError):
         return None
+    intervals, before = [], (0.0, 0.0, 0.0)
+    for point in points:
+        intervals.append(tuple(now - then for now, then in zip(point, before, strict=True)))
+        before = point
+    overhead = sorted(max(wall - train, 0.0) for _, wall, train in intervals)
+    typical = overhead[len(overhead) // 2]
+    steps = sum(s for s, _, _ in intervals)
+    seconds = sum(train + min(max(wall - train, 0.0), typical) for _, wall, train in intervals)
+    return steps / seconds if seconds > 0 else None
 
 
 def job_done(job: Job, state: PointState) -> bool:
@@ -346,7 +398,8 @@ def train_command(job: Job, stop_after_s: float | None, resume: bool = False) ->
     point = job.point
     # Always given: a resumed run would otherwise keep the stop_after of the sitting that started it.
     stop = "null" if stop_after_s is None else f"{max(stop_after_s, 1.0):.0f}"
-    keep = ["checkpoint.keep=1", "logger.progress=false", f"checkpoint.stop_after={stop}"]
+    keep = ["checkpoint.keep=1", "logger.progress=false", f"checkpoint.stop_after={stop}",
+            *([f"checkpoint.dir={point.checkpoint_dir}"] if point.checkpoint_dir is not None else [])]
     if resume or (point.run_dir / "config.yaml").is_file():
         return [sys.executable, "-m", "susacer_jax.train", f"resume={point.run_dir}",
                 f"total_timesteps={job.target}", *keep]
@@ -368,6 +421,7 @@ def run_job(job: Job, cores: Sequence[int], campaign: Campaign, deadline: float 
             log: Callable[[str], Any]) -> int:
     """Train one job in a process pinned to ``cores``; returns its exit code. Its output is appended to LOG."""
     point = job.point
+    gather_checkpoints(point, log)
     point.run_dir.mkdir(parents=True, exist_ok=True)
     stop_s = None if deadline is None or campaign.finish_runs else deadline - time.time()
     command = train_command(job, stop_s)
@@ -405,6 +459,9 @@ def run(campaign: Campaign, log: Callable[[str], Any] = print) -> dict[str, int]
     Returns counts: jobs done before, trained to their target now, stopped by the deadline, failed."""
     start = time.time()
     deadline = None if campaign.stop_after is None else start + campaign.stop_after
+    for point in campaign.points:  # finished runs' kept checkpoints too, before a new work tree loses them
+        if not _running(point.run_dir):
+            gather_checkpoints(point, log)
     pending = [j for j in campaign.jobs if not job_done(j, point_state(j.point))]
     counts = {"done_before": len(campaign.jobs) - len(pending), "finished": 0, "stopped": 0, "failed": 0}
     busy: set[Path] = set()
@@ -530,6 +587,7 @@ def submit_slurm(campaign: Campaign, parameters: dict[str, Any], log: Callable[[
         state = point_state(job.point)
         if job_done(job, state):
             continue
+        gather_checkpoints(job.point, log)
         job.point.run_dir.mkdir(parents=True, exist_ok=True)
         before = last.get(job.point.run_dir)
         if before is not None:

@@ -223,6 +223,7 @@ def _read_evaluations(path: Path) -> tuple[np.ndarray, np.ndarray, float | None,
         rows: list[tuple[int, float, dict]] = []
         names = [column for column in header if column.startswith(ENV_COLUMN_PREFIX)]
         for line, row in enumerate(reader, start=2):
+            _check_row(path, line, header, row)
             try:
                 step, value = float(row["step"]), float(row["return_mean"])
             except (TypeError, ValueError):
@@ -239,6 +240,21 @@ def _read_evaluations(path: Path) -> tuple[np.ndarray, np.ndarray, float | None,
     steps, returns, extra = zip(*rows, strict=True)
     columns = {name: np.array([e[name] for e in extra], dtype=np.float64) for name in names}
     return np.asarray(steps, dtype=np.int64), np.asarray(returns, dtype=np.float64), seconds_per_step, columns
+
+
+def _check_row(path: Path, line: int, header: list[str], row: dict) -> None:
+    """A row of evaluations.csv must have one field per column, each a number or empty (a column the run did not
+    have yet). A cut row (``3008,24.064,1``) would otherwise be read as a wrong return: the report stops at it."""
+    fields = sum(v is not None for k, v in row.items() if k is not None) + len(row.get(None) or [])
+    if fields != len(header):
+        raise ReportError(f"{path}:{line}: {fields} fields, the header has {len(header)} (a cut or damaged row)")
+    for column in header:
+        text = row[column]
+        if text != "":
+            try:
+                float(text)
+            except ValueError:
+                raise ReportError(f"{path}:{line}: {column}={text!r} is not a number") from None
 
 
 def _float_or_nan(text: str | None) -> float:

@@ -211,3 +211,80 @@ def test_the_eta_assumes_a_settings_finished_rate_over_a_running_runs_early_one(
     mean = (140 + 160 + 1100 + 700) / 4
     assert campaign_lib.eta_rates(rows) == [150.0, 150.0, 150.0, 150.0, 700.0, mean]
     assert campaign_lib.eta_rates([row("a", "not started", None)]) == [None]
+
+
+def _metrics(run_dir: Path, rows: list[tuple[int, float, float]]) -> None:
+    run_dir.mkdir(parents=True, exist_ok=True)
+    lines = ["step,train_return_mean,wall_s,train_s"] + [f"{s},0.0,{w},{t}" for s, w, t in rows]
+    (run_dir / "metrics.csv").write_text("\n".join(lines) + "\n")
+
+
+def test_a_resumed_runs_rate_leaves_out_every_sittings_start_up(tmp_path):
+    """Six intervals of 1000 env steps, each 1.0 s of training and 0.1 s of evaluation and checkpoint; the first
+    interval of each of two sittings also holds 20 s of start-up and compilation. Rate: 6000 / 6.6 s, as for a run
+    that was never interrupted (the first sitting's start-up alone used to be left out: 5000 / 25.5 s = 196)."""
+    wall = train = 0.0
+    rows = []
+    for interval in range(6):
+        start_up = 20.0 if interval in (0, 3) else 0.0  # the second sitting resumed after interval 3
+        train += 1.0
+        wall += 1.1 + start_up
+        rows.append(((interval + 1) * 1000, round(wall, 4), round(train, 4)))
+    _metrics(tmp_path / "resumed", rows)
+    assert campaign_lib._rate(tmp_path / "resumed") == pytest.approx(6000 / 6.6)
+    _metrics(tmp_path / "once", [(1000, 21.1, 1.0), (2000, 22.2, 2.0), (3000, 23.3, 3.0)])
+    assert campaign_lib._rate(tmp_path / "once") == pytest.approx(3000 / 3.3)
+
+
+def test_a_campaign_checkpoint_root_is_checked(tmp_path):
+    spec = yaml.safe_load(_write(tmp_path / "c.yaml", tmp_path / "results").read_text())
+    spec["checkpoint_root"] = ""
+    (tmp_path / "c.yaml").write_text(yaml.safe_dump(spec))
+    with pytest.raises(ConfigError, match=r"^campaign\.checkpoint_root='' must be a folder path"):
+        campaign_lib.load(str(tmp_path / "c.yaml"))
+
+
+@pytest.mark.slow  # a long system test: .ci/run runs it after the default test command
+def test_a_run_continues_between_sittings_from_checkpoints_outside_the_work_tree_and_extends(finished, tmp_path):
+    """Checkpoints in the campaign's checkpoint_root, outside the results tree. Sitting 1 stops at the first
+    checkpoint; then the work tree is laid anew (the partial run folder is gone); sitting 2 rebuilds the folder from
+    the checkpoint and finishes to the evaluations of an uninterrupted run, keeping its final checkpoint; a later
+    grid extends it from that checkpoint (not from step 0) to the evaluations of an uninterrupted longer run."""
+    import shutil
+
+    root, kept = tmp_path / "work" / "results", tmp_path / "kept"
+
+    def spec(*budgets: int) -> Path:
+        text = yaml.safe_load(_write(tmp_path / "c.yaml", root, seeds=[0]).read_text())
+        text.update(keep_checkpoints=True, checkpoint_root=str(kept))
+        text["grids"] = [{**text["grids"][0], "budget": b} for b in budgets]
+        (tmp_path / "c.yaml").write_text(yaml.safe_dump(text))
+        return tmp_path / "c.yaml"
+
+    first = campaign_lib.load(str(spec(1200)), stop_after="1s")
+    assert campaign_lib.run(first, log=QUIET)["stopped"] == 1
+    point = first.points[0]
+    assert point.checkpoint_dir == kept / "hopper-susacer" / "seed0"
+    assert [s for s, _ in checkpoint.checkpoint_steps(point.run_dir)] == [400]
+    assert not (point.run_dir / "checkpoints").exists()  # nothing of it in the run folder
+    shutil.rmtree(tmp_path / "work")  # a new work tree: the partial run was never committed
+
+    assert [r["state"] for r in campaign_lib.status_rows(campaign_lib.load(str(spec(1200))))] == [
+        "partial at step 400"]
+    said = []
+    assert campaign_lib.run(campaign_lib.load(str(spec(1200))), log=said.append)["finished"] == 1
+    assert any(line.startswith(f"{point.run_dir}: run folder rebuilt from ") for line in said), said
+    assert "resuming" in (point.run_dir / "train.log").read_text()
+    ours = (point.run_dir / "evaluations.csv").read_text()
+    assert ours == (finished.points[0].run_dir / "evaluations.csv").read_text()
+    assert [s for s, _ in checkpoint.checkpoint_steps(point.run_dir)] == [1200]  # kept for the extension
+
+    extended = campaign_lib.load(str(spec(1200, 1600)))
+    assert campaign_lib.run(extended, log=QUIET)["finished"] == 1
+    assert "step 1200" in (point.run_dir / "train.log").read_text().split("total_timesteps=1600")[-1]
+    longer = tmp_path / "longer"
+    done = subprocess.run([sys.executable, "-m", "susacer_jax.train", "experiment=paper_hopper", "algo=susacer",
+                           "seed=0", "total_timesteps=1600", *TINY_OVERRIDES, "logger.progress=false",
+                           f"hydra.run.dir={longer}"], cwd=REPO, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert (point.run_dir / "evaluations.csv").read_text() == (longer / "evaluations.csv").read_text()

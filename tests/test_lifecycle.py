@@ -164,6 +164,7 @@ def test_sigkill_at_a_random_moment_then_resume_gives_the_same_evaluations(tmp_p
 def test_damaged_checkpoints_are_skipped_with_a_message(reference_run, tmp_path):
     run_dir = tmp_path / "run"
     shutil.copytree(reference_run, run_dir)
+    (run_dir / "summary.json").unlink()  # a run stopped after its last checkpoint: a resume has something to do
     # A truncated data file in the newest checkpoint (as a full disk or a copy cut short leaves it).
     newest = checkpoint.step_path(run_dir, 1200)
     data = max((p for p in newest.rglob("*") if p.is_file() and p.name != checkpoint.MANIFEST),

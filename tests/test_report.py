@@ -270,6 +270,27 @@ def test_missing_column_names_the_file_and_the_column(tmp_path, capsys):
     assert err.count("\n") == 1 and str(folder / "evaluations.csv") in err and "'return_mean'" in err
 
 
+@pytest.mark.parametrize(
+    ("last_row", "message"),
+    [
+        ("3008,24.064,1", r"evaluations\.csv:4: 3 fields, the header has 5 \(a cut or damaged row\)"),
+        ("3008,24.064,14.39,1.0,1000,7", r"evaluations\.csv:4: 6 fields, the header has 5"),
+        ("3008,24.064,14.39,1.0,10x0", r"evaluations\.csv:4: episode_length_mean='10x0' is not a number"),
+    ],
+)
+def test_a_cut_or_damaged_row_stops_the_report_naming_file_and_line(tmp_path, capsys, last_row, message):
+    """A row cut short after ``3008,24.064,1`` was once read as a final return of 1.0: now it stops the report (a
+    run's record with a damaged row cannot be trusted, so it is not skipped either)."""
+    folder = make_run(tmp_path / "r", steps=[0, 1504], returns=[0.0, 10.0], total=3008, dt=0.008)
+    with open(folder / "evaluations.csv", "a") as f:
+        f.write(last_row + "\n")
+    with pytest.raises(report.ReportError, match=message):
+        report.load_run(folder)
+    assert report.main([str(tmp_path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{folder / 'evaluations.csv'}:4:" in err
+
+
 # ---------------------------------------------------------------------------------------------------------------
 # Statistics and budgets
 

@@ -5,12 +5,14 @@
 #   python -m susacer_jax.campaign halfcheetah_verdict --stop-after 2h     # advance it; call again to continue
 #   python -m susacer_jax.campaign halfcheetah_verdict --status
 #   python -m susacer_jax.report results/halfcheetah_verdict --budget 1000000
-# The runs will be extended toward the paper's 3e6 steps, so each keeps its last checkpoint (never committed).
+# The runs will be extended toward the paper's 3e6 steps, so each keeps its last checkpoint (never committed), in a
+# folder outside the work tree: a run in progress continues from it in the next sitting even on a fresh checkout.
 root: results/halfcheetah_verdict
 workers: null
 stop_after: null
 finish_runs: false
 keep_checkpoints: true    # extended later: a finished run keeps its last checkpoint
+checkpoint_root: ~/.cache/susacer_jax/checkpoints/halfcheetah_verdict
 overrides: [eval.interval=10000, eval.episodes=5]
 grids:
   # 1. Both arms, seeds 0-4, to 1e6 env steps; seed by seed, the two algorithms side by side.

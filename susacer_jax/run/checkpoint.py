@@ -1,11 +1,15 @@
 """Checkpoints of a run: the whole train state (orbax) plus the host loop's state, validated before use.
 
-Layout: ``RUN_DIR/checkpoints/step_<env steps, 10 digits>/`` holds orbax's files and, written last, ``susacer.json``:
-a manifest with the size and SHA-256 of every orbax file and the host loop's state (the chunk reached, the
-evaluation and metric rows so far, time totals). Orbax writes a checkpoint into a temporary folder
-(``*.orbax-checkpoint-tmp*``) and renames it into place, and the manifest is itself written atomically after
-that rename, so a folder without a manifest that matches its files is a checkpoint that was cut short or damaged:
-``latest_valid`` skips it with a message and takes the previous good one.
+Layout: ``CHECKPOINTS/step_<env steps, 10 digits>/`` holds orbax's files and, written last, ``susacer.json``: a
+manifest with the size and SHA-256 of every orbax file, the host loop's state (the chunk reached, the evaluation and
+metric rows so far, time totals) and the run's config.yaml. ``CHECKPOINTS`` is ``RUN_DIR/checkpoints/``, or the
+folder ``checkpoint.dir`` names (as the run's config.yaml records it): a place outside a work tree that may be laid
+anew, where the run folder can be rebuilt from its newest checkpoint alone (``restore_run_folder``).
+
+Orbax writes a checkpoint into a temporary folder (``*.orbax-checkpoint-tmp*``) and renames it into place, and the
+manifest is itself written atomically after that rename, so a folder without a manifest that matches its files is
+a checkpoint that was cut short or damaged: ``latest_valid`` skips it with a message and takes the previous good
+one.
 
 The train state is an opaque pytree; the only field used by name is ``actor_params`` (``restore_actor``, for
 evaluation), and ``replay`` when ``checkpoint.replay=false`` leaves the replay buffer out.
@@ -22,6 +26,7 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 import jax
+import numpy as np
 import orbax.checkpoint as ocp
 
 from susacer_jax.config import ConfigError
@@ -45,6 +50,7 @@ class CheckpointSettings:
     keep: int  # the newest ``keep`` checkpoints are kept
     replay: bool  # include the replay buffer (needed to resume)
     stop_after: float | None = None  # seconds: stop at the first checkpoint after this much wall time; None: never
+    dir: str | None = None  # where the checkpoints live (``~`` allowed); None: RUN_DIR/checkpoints
 
     @property
     def enabled(self) -> bool:
@@ -75,7 +81,10 @@ def settings(cfg: Any) -> CheckpointSettings:
         stop_after = duration_seconds(stop_after, "checkpoint.stop_after")
         if values["every"] == 0:
             raise ConfigError("checkpoint.stop_after needs checkpoints (checkpoint.every >= 1): a run stops at one")
-    return CheckpointSettings(**values, stop_after=stop_after)
+    folder = node.get("dir")
+    if folder is not None and (not isinstance(folder, str) or not folder.strip()):
+        raise ConfigError(f"checkpoint.dir={folder!r} must be a folder path (or null: RUN_DIR/checkpoints)")
+    return CheckpointSettings(**values, stop_after=stop_after, dir=folder)
 
 
 DURATION_UNITS = {"s": 1, "m": 60, "h": 3600, "d": 86400}
@@ -98,7 +107,35 @@ def duration_seconds(value: Any, field: str) -> float:
 
 
 def checkpoint_root(run_dir: str | Path) -> Path:
-    return Path(run_dir) / FOLDER
+    """The folder of a run's checkpoints: ``checkpoint.dir`` of its config.yaml where set, else RUN_DIR/checkpoints.
+
+    Read from the run's own config.yaml, so that training, resume, evaluate, render and campaigns all agree."""
+    folder = recorded_dir(run_dir)
+    return folder if folder is not None else Path(run_dir) / FOLDER
+
+
+def record_dir(run_dir: str | Path, folder: Path) -> None:
+    """Set ``checkpoint.dir`` in a run's config.yaml (its checkpoints were moved to ``folder``): what a resume,
+    evaluate and render then read. Only checkpoint.* may change over a run's life, so the run stays the same run."""
+    from omegaconf import OmegaConf
+
+    path = Path(run_dir) / "config.yaml"
+    config = OmegaConf.load(path)
+    OmegaConf.set_struct(config, False)
+    config.checkpoint = OmegaConf.merge(config.get("checkpoint") or {}, {"dir": str(folder)})
+    write_atomic(path, OmegaConf.to_yaml(config))
+
+
+def recorded_dir(run_dir: str | Path) -> Path | None:
+    """``checkpoint.dir`` as the run's config.yaml records it (``~`` expanded), or None (unset, or no config.yaml)."""
+    import yaml
+
+    try:
+        config = yaml.safe_load((Path(run_dir) / "config.yaml").read_text()) or {}
+    except (OSError, yaml.YAMLError):
+        return None
+    folder = (config.get("checkpoint") or {}).get("dir") if isinstance(config, dict) else None
+    return Path(folder).expanduser() if isinstance(folder, str) and folder.strip() else None
 
 
 def step_path(run_dir: str | Path, step: int) -> Path:
@@ -144,6 +181,22 @@ def _with_empty(restored: Any, like: Any) -> Any:
     return jax.tree.unflatten(treedef, leaves)
 
 
+def written_bytes(tree: Any) -> int:
+    """About how many bytes a checkpoint of ``tree`` (a saved train state) takes on disk: every array whole, except
+    a replay buffer, of which only the filled rows count. The rows not yet written are zeros, which the checkpoint's
+    compressed chunks store in next to nothing, and a 1e6-row buffer is mostly such rows early in a run."""
+    total = sum(x.nbytes for x in jax.tree.leaves(tree))
+    replay = getattr(tree, "replay", None)
+    if replay is None or not hasattr(replay, "size") or not hasattr(replay, "data"):
+        return total
+    rows = jax.tree.leaves(replay.data)
+    capacity = rows[0].shape[0] if rows and rows[0].ndim else 0
+    if capacity:
+        filled = min(int(np.max(jax.device_get(replay.size))), capacity)
+        total -= sum(x.nbytes for x in rows) * (capacity - filled) // capacity
+    return total
+
+
 def save(run_dir: str | Path, step: int, state: Any, loop: dict, config: CheckpointSettings) -> Path:
     """Write the checkpoint of ``state`` at env step ``step`` with the host ``loop`` state; keep the newest K."""
     path = step_path(run_dir, step)
@@ -154,7 +207,7 @@ def save(run_dir: str | Path, step: int, state: Any, loop: dict, config: Checkpo
             shutil.rmtree(path)
         tree = _saved_tree(state, config.replay)
         # Check the space first: a write that fails inside orbax's threads leaves noise on stderr.
-        need = sum(x.nbytes for x in jax.tree.leaves(tree)) + SPACE_MARGIN
+        need = written_bytes(tree) + SPACE_MARGIN
         free = shutil.disk_usage(path.parent).free
         if free < need:
             raise CheckpointError(f"could not write checkpoint {path}: not enough free disk space (it needs about "
@@ -162,16 +215,43 @@ def save(run_dir: str | Path, step: int, state: Any, loop: dict, config: Checkpo
         with _orbax_quiet():
             ocp.PyTreeCheckpointer().save(path.absolute(), tree)
         manifest = {"format": FORMAT, "step": int(step), "replay": config.replay, "files": _files(path),
-                    "loop": loop}
+                    "loop": loop, "run_config": _read_text(Path(run_dir) / "config.yaml")}
         write_atomic(path / MANIFEST, json.dumps(manifest) + "\n")
     except Exception as error:  # orbax and tensorstore wrap OSErrors in their own types: report one line
         remove_unfinished(run_dir)
         shutil.rmtree(path, ignore_errors=True)
         if isinstance(error, CheckpointError):
             raise
+        if "no space left" in str(error).lower():  # the estimate fitted, the disk did not
+            raise CheckpointError(f"could not write checkpoint {path}: not enough free disk space "
+                                  f"({shutil.disk_usage(path.parent).free / 2**20:.1f} MiB are free)") from error
         raise CheckpointError(f"could not write checkpoint {path}: {_first_line(error)}") from error
     prune(run_dir, config.keep)
     return path
+
+
+def _read_text(path: Path) -> str | None:
+    try:
+        return path.read_text()
+    except OSError:
+        return None
+
+
+def restore_run_folder(run_dir: str | Path, checkpoints: str | Path, log: Callable[[str], Any] = print) -> bool:
+    """Rebuild a run folder that is gone (a work tree laid anew between sittings) from the newest valid checkpoint
+    in ``checkpoints``: its config.yaml, as the manifest holds it. A resume then writes the CSV files back from the
+    checkpoint's rows. False (nothing written) when the folder has its config.yaml or no checkpoint can give one."""
+    run_dir = Path(run_dir)
+    if (run_dir / "config.yaml").is_file():
+        return False
+    found = latest_valid(run_dir, log, root=Path(checkpoints))
+    text = None if found is None else json.loads((found.path / MANIFEST).read_text()).get("run_config")
+    if not text:
+        return False
+    run_dir.mkdir(parents=True, exist_ok=True)
+    write_atomic(run_dir / "config.yaml", text)
+    log(f"{run_dir}: run folder rebuilt from {found.path} (step {found.step})")
+    return True
 
 
 @contextlib.contextmanager
@@ -200,15 +280,27 @@ def remove_unfinished(run_dir: str | Path) -> None:
             shutil.rmtree(tmp, ignore_errors=True)
 
 
-def checkpoint_steps(run_dir: str | Path) -> list[tuple[int, Path]]:
-    """(step, folder) of every checkpoint folder, newest first (valid or not)."""
-    root = checkpoint_root(run_dir)
+def checkpoint_steps(run_dir: str | Path, root: Path | None = None) -> list[tuple[int, Path]]:
+    """(step, folder) of every checkpoint folder of a run, newest first (valid or not); ``root``: look there
+    instead of the run's own checkpoint folder."""
+    root = checkpoint_root(run_dir) if root is None else root
     found = []
     for path in root.glob(f"{PREFIX}*") if root.is_dir() else ():
         suffix = path.name[len(PREFIX):]
         if path.is_dir() and suffix.isdigit():
             found.append((int(suffix), path))
     return sorted(found, reverse=True)
+
+
+def trained_steps(run_dir: str | Path) -> int:
+    """The env steps a run has trained: ``env_steps`` of its summary.json once it has ended, else the step of its
+    newest valid checkpoint (the one a resume continues from), else 0."""
+    try:
+        return int(json.loads((Path(run_dir) / "summary.json").read_text())["env_steps"])
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    found = latest_valid(run_dir, log=lambda *_: None)
+    return found.step if found is not None else 0
 
 
 def prune(run_dir: str | Path, keep: int) -> None:
@@ -239,10 +331,11 @@ def validate(path: Path) -> Checkpoint:
     return Checkpoint(path=path, step=step, loop=loop, replay=bool(manifest.get("replay", True)))
 
 
-def latest_valid(run_dir: str | Path, log: Callable[[str], Any] = print, step: int | None = None) -> Checkpoint | None:
+def latest_valid(run_dir: str | Path, log: Callable[[str], Any] = print, step: int | None = None,
+                 root: Path | None = None) -> Checkpoint | None:
     """The newest checkpoint that passes ``validate`` (or the one at ``step``); damaged ones are skipped with a
-    message. None when the run has no usable checkpoint."""
-    candidates = checkpoint_steps(run_dir)
+    message. None when the run has no usable checkpoint. ``root``: as for ``checkpoint_steps``."""
+    candidates = checkpoint_steps(run_dir, root)
     if step is not None:
         candidates = [(s, p) for s, p in candidates if s == step]
         if not candidates:

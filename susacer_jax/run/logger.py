@@ -7,7 +7,9 @@ rich progress bar when stdout is a terminal and one plain line per evaluation ot
 """
 
 import math
+import socket
 import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -57,6 +59,57 @@ def motion(evaluation: dict) -> str:
     return ""
 
 
+class EventFile:
+    """TensorBoard scalars in one events file, written in the caller's thread (tensorboardX's record format and
+    protobufs, without its background writer): a write that fails, a full disk say, raises one OSError naming the
+    file where it happens, instead of tracebacks from a writer thread."""
+
+    def __init__(self, folder: Path, purge_step: int | None = None):
+        from tensorboardX.proto.event_pb2 import Event, SessionLog
+        from tensorboardX.record_writer import RecordWriter
+
+        self._event = Event
+        # The name TensorBoard looks for: events.out.tfevents.<seconds>.<host>
+        self.path = folder / f"events.out.tfevents.{int(time.time()):010d}.{socket.gethostname()}"
+
+        def open_file():
+            folder.mkdir(parents=True, exist_ok=True)
+            return RecordWriter(str(self.path))
+
+        self._records = self._guard(open_file)
+        self._write(Event(wall_time=time.time(), file_version="brain.Event:2"))
+        if purge_step is not None:  # as tensorboardX's SummaryWriter(purge_step=...) marks a restart
+            self._write(Event(step=purge_step, file_version="brain.Event:2"))
+            self._write(Event(step=purge_step, session_log=SessionLog(status=SessionLog.START)))
+
+    def add_scalar(self, tag: str, value: float, step: int) -> None:
+        from tensorboardX.summary import scalar
+
+        self._write(self._event(wall_time=time.time(), step=int(step), summary=scalar(tag, float(value))))
+
+    def flush(self) -> None:
+        self._guard(self._records.flush)
+
+    def close(self) -> None:
+        """Flush and close the file; it is closed even when the last write fails (the error is still raised)."""
+        try:
+            self.flush()
+        finally:
+            try:
+                self._records.close()
+            except OSError:
+                pass  # the flush above has raised it, naming the file
+
+    def _write(self, event: Any) -> None:
+        self._guard(lambda: self._records.write(event.SerializeToString()))
+
+    def _guard(self, write: Callable[[], Any]) -> Any:
+        try:
+            return write()
+        except OSError as error:
+            raise OSError(error.errno, error.strerror or str(error), str(self.path)) from None
+
+
 class RunLogger:
     """TensorBoard writer and console progress of one run (host-side I/O only; nothing here touches JAX)."""
 
@@ -67,11 +120,9 @@ class RunLogger:
         self.show_progress = bool(logger_cfg.get("progress", True))
         self.writer = None
         if logger_cfg.get("tensorboard", True):
-            from tensorboardX import SummaryWriter
-
             # On resume, TensorBoard drops what an interrupted process wrote after the checkpoint (purge_step).
-            self.writer = SummaryWriter(str(Path(run_dir) / TENSORBOARD_FOLDER), flush_secs=30,
-                                        purge_step=start_step + 1 if start_step else None)
+            self.writer = EventFile(Path(run_dir) / TENSORBOARD_FOLDER,
+                                    purge_step=start_step + 1 if start_step else None)
         stream = sys.stdout if stream is None else stream
         self.bar = None
         if self.show_progress and stream.isatty():
@@ -97,6 +148,7 @@ class RunLogger:
                     self.writer.add_scalar(f"train/{name}", value, step)
             if math.isfinite(steps_per_s):
                 self.writer.add_scalar("perf/env_steps_per_s", steps_per_s, step)
+            self.writer.flush()
         if metrics is None or not self.show_progress:
             return
         if self.bar is not None:
@@ -107,10 +159,16 @@ class RunLogger:
         else:
             self.log(progress_line(step, self.total_steps, steps_per_s, eta_s, evaluation, metrics, updates))
 
-    def close(self) -> None:
+    def close(self, quiet: bool = False) -> None:
+        """Stop the progress bar and close the events file; ``quiet``: ignore a failed last write (the run is
+        already stopping with an error)."""
         if self.bar is not None:
             self.bar.stop()
             self.bar = None
         if self.writer is not None:
-            self.writer.close()
-            self.writer = None
+            writer, self.writer = self.writer, None
+            try:
+                writer.close()
+            except OSError:
+                if not quiet:
+                    raise

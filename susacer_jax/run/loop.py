@@ -125,15 +125,28 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print,
 
     With ``cfg.resume`` set (see ``checkpoint.resume_config``), the run continues from the newest valid checkpoint
     in ``run_dir`` (or starts from scratch when there is none) and writes the same evaluations as a run that was
-    never interrupted. With ``checkpoint.stop_after`` set, the run stops at the first checkpoint written after that
-    much wall time and returns ``{"stopped_at": step, "env_steps": budget}`` instead (no summary.json yet).
+    never interrupted; a budget at or below the steps the run has trained changes nothing on disk and returns
+    ``{"nothing_to_train": True, "env_steps": trained}``. With ``checkpoint.stop_after`` set, the run stops at the
+    first checkpoint written after that much wall time and returns ``{"stopped_at": step, "env_steps": budget}``
+    instead (no summary.json yet).
     """
     start = time.perf_counter()
     plan = plan_run(cfg)  # every config check, before building anything
     checkpoint.settings(cfg)
+    if cfg.get("resume"):
+        trained = checkpoint.trained_steps(run_dir)
+        if plan.env_steps <= trained:  # a smaller budget must not rewrite the run's records
+            log(nothing_to_train(run_dir, trained, plan.env_steps))
+            return {"nothing_to_train": True, "env_steps": trained}
     program = single_program(cfg, plan)
     (summary,) = run_program(program, [cfg], [run_dir], log, progress_fn=progress_fn, start=start)
     return summary
+
+
+def nothing_to_train(run_dir: str | os.PathLike, trained: int, budget: int) -> str:
+    """What a resume says when the run has already trained ``budget`` env steps or more."""
+    return (f"nothing to train: {run_dir} has {trained} env steps and total_timesteps would end it at {budget}; "
+            "the run folder is left as it is (give a larger total_timesteps to extend it)")
 
 
 def run_program(program: Program, cfgs: Sequence[DictConfig], run_dirs: Sequence[str | os.PathLike], log=print,
@@ -259,9 +272,12 @@ def run_program(program: Program, cfgs: Sequence[DictConfig], run_dirs: Sequence
                 "larger N to extend it)")
         if ckpt_settings.enabled and last_saved != plan.num_chunks and live:
             save_checkpoint(plan.num_chunks)
-    finally:
-        for run_log in run_logs:
-            run_log.close()
+    except BaseException:
+        for run_log in run_logs:  # quietly: a full disk already raised, and its error names the file
+            run_log.close(quiet=True)
+        raise
+    for run_log in run_logs:
+        run_log.close()
 
     common = {
         "env_steps": plan.env_steps,
