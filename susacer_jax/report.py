@@ -8,7 +8,7 @@ any folder above run folders (a Hydra multirun folder, ``outputs/``): folders ho
 are found recursively. Runs are grouped by (env, backend, algo, E0, T_E); the seeds of a group are its runs.
 Written to --out (default ``./report``): ``results.csv``, ``results.md``, one ``curves_<env>.png`` per env.
 
-Metrics are those of :mod:`susacer_jax.metrics` (final result = last evaluation; AULC = average return over
+Metrics are those of :mod:`susacer_jax.scores` (final result = last evaluation; AULC = average return over
 training, trapezoid rule; mean ± population std over runs). The runs of a group are compared on one grid:
 the steps all of them evaluated, up to the shortest run's last step. ``--interval N`` first subsamples each
 run to an N-step grid the way the paper's ``visualise.py`` does (last evaluation of each (t − N, t], at t).
@@ -42,7 +42,7 @@ from typing import NamedTuple
 import numpy as np
 import yaml
 
-from susacer_jax import metrics, statistics
+from susacer_jax import scores, seed_statistics
 from susacer_jax.figures import figure, finish_axes, write_png
 from susacer_jax.files import csv_text, write_atomic
 from susacer_jax.time_scale import env_steps_per_budget_step, time_scale_of
@@ -464,7 +464,7 @@ def _curve_of(run: Run, interval: int | None) -> tuple[np.ndarray, np.ndarray]:
     """The run's curve, subsampled to the ``interval`` grid if given (and the run evaluated as often)."""
     if not interval or _coarser_than(run, interval):
         return run.steps, run.returns
-    return metrics.to_paper_grid(run.steps, run.returns, interval)
+    return scores.to_paper_grid(run.steps, run.returns, interval)
 
 
 def _run_name(run: Run) -> str:
@@ -493,7 +493,7 @@ def group_stats(key: GroupKey, runs: Sequence[Run], interval: int | None = None,
     (``reached``)."""
     curves = [_cut(_curve_of(run, interval), budget) for run in runs]
     try:
-        steps, values = metrics.align_runs(*zip(*curves, strict=True))
+        steps, values = scores.align_runs(*zip(*curves, strict=True))
     except ValueError as error:
         raise ReportError(f"{key.env}/{key.algo}: {error} ({', '.join(str(r.path) for r in runs)})") from None
     notes = []
@@ -513,11 +513,11 @@ def group_stats(key: GroupKey, runs: Sequence[Run], interval: int | None = None,
     paper, paper_note = paper_result(key) if paper_setting else (None, None)
     if paper_note:
         notes.append(paper_note)
-    if paper is not None and steps[-1] != metrics.PAPER_TOTAL_TIMESTEPS and budget is None:
+    if paper is not None and steps[-1] != scores.PAPER_TOTAL_TIMESTEPS and budget is None:
         # (a table per budget says the paper's budget once, above the paper's table)
-        notes.append(f"paper numbers are at {metrics.PAPER_TOTAL_TIMESTEPS} steps")
-    finals = np.array([metrics.final_result(steps, v) for v in values])
-    aulcs = np.array([metrics.aulc(steps, v) for v in values])
+        notes.append(f"paper numbers are at {scores.PAPER_TOTAL_TIMESTEPS} steps")
+    finals = np.array([scores.final_result(steps, v) for v in values])
+    aulcs = np.array([scores.aulc(steps, v) for v in values])
     return GroupStats(key, tuple(runs), steps, values, finals, aulcs, paper, tuple(notes))
 
 
@@ -531,10 +531,10 @@ def _nan_to_none(value: float) -> float | None:
 
 
 def _table_row(stats: GroupStats) -> dict:
-    final_mean, final_std = metrics.mean_std_over_runs(stats.finals)
-    aulc_mean, aulc_std = metrics.mean_std_over_runs(stats.aulcs)
-    final_low, final_high = statistics.iqm_interval(stats.finals)
-    aulc_low, aulc_high = statistics.iqm_interval(stats.aulcs)
+    final_mean, final_std = scores.mean_std_over_runs(stats.finals)
+    aulc_mean, aulc_std = scores.mean_std_over_runs(stats.aulcs)
+    final_low, final_high = seed_statistics.iqm_interval(stats.finals)
+    aulc_low, aulc_high = seed_statistics.iqm_interval(stats.aulcs)
     paper = stats.paper or PaperResult(None, None, None, None)
     return {
         **stats.key._asdict(),
@@ -544,14 +544,14 @@ def _table_row(stats: GroupStats) -> dict:
         "final_std": float(final_std),
         "aulc_mean": float(aulc_mean),
         "aulc_std": float(aulc_std),
-        "final_iqm": float(statistics.iqm(stats.finals)),
+        "final_iqm": float(seed_statistics.iqm(stats.finals)),
         "final_iqm_low": _nan_to_none(final_low),
         "final_iqm_high": _nan_to_none(final_high),
-        "aulc_iqm": float(statistics.iqm(stats.aulcs)),
+        "aulc_iqm": float(seed_statistics.iqm(stats.aulcs)),
         "aulc_iqm_low": _nan_to_none(aulc_low),
         "aulc_iqm_high": _nan_to_none(aulc_high),
         "seeds": " ".join(str(run.seed) for run in stats.runs),
-        "paper_steps": metrics.PAPER_TOTAL_TIMESTEPS if stats.paper is not None else None,
+        "paper_steps": scores.PAPER_TOTAL_TIMESTEPS if stats.paper is not None else None,
         "paper_final_mean": paper.final_mean,
         "paper_final_std": paper.final_std,
         "paper_aulc_mean": paper.aulc_mean,
@@ -662,12 +662,12 @@ def plot_env(env: str, stats: Sequence[GroupStats], path: Path, title: str | Non
         mean = s.values.mean(axis=0)
         along = s.steps * _seconds_per_step(s) if x == "seconds" else s.steps
         (line,) = ax.plot(along, mean, label=label, marker="." if len(s.steps) < 30 else None)
-        low, high = statistics.mean_interval_band(s.values)
+        low, high = seed_statistics.mean_interval_band(s.values)
         if len(s.runs) > 1:
             ax.fill_between(along, low, high, color=line.get_color(), alpha=0.2, linewidth=0)
         if s.paper is not None and measure == RETURN:
             ax.axhline(s.paper.final_mean, color=line.get_color(), linestyle="--", linewidth=1,
-                       label=f"{s.label}: paper final at {metrics.PAPER_TOTAL_TIMESTEPS:.0e} steps")
+                       label=f"{s.label}: paper final at {scores.PAPER_TOTAL_TIMESTEPS:.0e} steps")
     scaled = any(s.key.time_scale > 1 for s in stats)
     if x == "seconds":
         ax.set_xlabel("simulated seconds")
@@ -746,8 +746,8 @@ def improvements(stats: Sequence[GroupStats], budget: int) -> list[dict]:
             row = {"env": env, "backend": backend, "time_scale": k, "setting": setting, "budget": budget, "algo": algo,
                    "baseline": plain, "runs": len(ours.runs), "baseline_runs": len(theirs.runs)}
             for name, x, y in (("final", ours.finals, theirs.finals), ("aulc", ours.aulcs, theirs.aulcs)):
-                low, high = statistics.improvement_interval(x, y)
-                row |= {f"{name}_poi": float(statistics.probability_of_improvement(x, y)),
+                low, high = seed_statistics.improvement_interval(x, y)
+                row |= {f"{name}_poi": float(seed_statistics.probability_of_improvement(x, y)),
                         f"{name}_poi_low": _nan_to_none(low), f"{name}_poi_high": _nan_to_none(high)}
             rows.append(row)
     return rows
@@ -939,7 +939,7 @@ def plot_time_scale(stats: Sequence[GroupStats], path: Path, title: str) -> Path
     for members in settings:
         ks = np.array([m.key.time_scale for m in members])
         means = np.array([m.finals.mean() for m in members])
-        bands = [statistics.mean_interval_band(m.finals[:, None]) for m in members]
+        bands = [seed_statistics.mean_interval_band(m.finals[:, None]) for m in members]
         low = np.array([b[0][0] for b in bands])
         high = np.array([b[1][0] for b in bands])
         label = f"{members[0].label.rsplit(' k=', 1)[0]} ({runs_per_k(members)})"

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from susacer_jax import metrics as metrics_lib
+from susacer_jax import scores
 from susacer_jax.files import csv_text, write_atomic
 
 # No wall-clock column: two runs with the same seed write identical files (wall time goes to metrics.csv).
@@ -83,8 +83,8 @@ class RunFolder:
         """Write summary.json: final return and AULC of the evaluations so far, plus ``summary``."""
         steps = [r["step"] for r in self.evaluations]
         returns = [r["return_mean"] for r in self.evaluations]
-        summary = {"final_return": metrics_lib.final_result(steps, returns),
-                   "aulc": metrics_lib.aulc(steps, returns), **summary,
+        summary = {"final_return": scores.final_result(steps, returns),
+                   "aulc": scores.aulc(steps, returns), **summary,
                    "num_evaluations": len(self.evaluations)}
         write_atomic(self.path / "summary.json", json.dumps(summary, indent=2) + "\n")
         return summary

@@ -1,4 +1,5 @@
-"""Evaluation metrics of the paper (pure numpy).
+"""A learning curve's scores as the paper defines them (final result, AULC), the paper's evaluation grid, and
+curves aligned over runs (pure numpy).
 
 Conventions shared by every function here:
 

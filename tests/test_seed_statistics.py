@@ -1,11 +1,11 @@
-"""Welch's one-sided test, its power and the gap a number of seeds can detect (susacer_jax/statistics.py), against
+"""Welch's one-sided test, its power and the gap a number of seeds can detect (susacer_jax/seed_statistics.py), against
 scipy's test on simulated runs and against the power figures published with the HalfCheetah comparison."""
 
 import numpy as np
 import pytest
 from scipy import stats
 
-from susacer_jax import statistics
+from susacer_jax import seed_statistics
 
 
 def test_welch_p_is_scipys_one_sided_welch_test_and_nan_without_spread():
@@ -14,9 +14,9 @@ def test_welch_p_is_scipys_one_sided_welch_test_and_nan_without_spread():
     vx, vy = x.var(ddof=1) / 5, y.var(ddof=1) / 5
     t = (mean_x - mean_y) / np.sqrt(vx + vy)
     df = (vx + vy) ** 2 / (vx**2 / 4 + vy**2 / 4)
-    assert statistics.welch_p(x, y) == pytest.approx(stats.t.sf(t, df), rel=1e-12)  # by hand
-    assert statistics.welch_p(y, x) == pytest.approx(1 - stats.t.sf(t, df), rel=1e-9)
-    assert np.isnan(statistics.welch_p(x[:1], y)) and np.isnan(statistics.welch_p([1.0, 1.0], [2.0, 2.0]))
+    assert seed_statistics.welch_p(x, y) == pytest.approx(stats.t.sf(t, df), rel=1e-12)  # by hand
+    assert seed_statistics.welch_p(y, x) == pytest.approx(1 - stats.t.sf(t, df), rel=1e-9)
+    assert np.isnan(seed_statistics.welch_p(x[:1], y)) and np.isnan(seed_statistics.welch_p([1.0, 1.0], [2.0, 2.0]))
 
 
 def test_power_matches_simulated_welch_tests():
@@ -26,20 +26,20 @@ def test_power_matches_simulated_welch_tests():
     rng = np.random.default_rng(0)
     x, y = rng.normal(497.0, 151.0, (20000, 5)), rng.normal(0.0, 362.0, (20000, 5))
     found = (stats.ttest_ind(x, y, axis=1, equal_var=False, alternative="greater").pvalue < 0.05).mean()
-    assert statistics.welch_power(497.0, 151.0, 362.0, 5, 5) == pytest.approx(found, abs=4 * 0.0029 + 0.01)
+    assert seed_statistics.welch_power(497.0, 151.0, 362.0, 5, 5) == pytest.approx(found, abs=4 * 0.0029 + 0.01)
 
 
 def test_the_published_power_figures_and_the_detectable_gap():
     # With the paper's spreads, 5 seeds detect its HalfCheetah gap with about 80% power and 7 with about 90%.
-    assert statistics.welch_power(497.0, 151.0, 362.0, 5, 5) == pytest.approx(0.79, abs=0.01)
-    assert statistics.welch_power(497.0, 151.0, 362.0, 7, 7) == pytest.approx(0.92, abs=0.01)
-    gap = statistics.detectable_gap(151.0, 362.0, 5)
-    assert statistics.welch_power(gap, 151.0, 362.0, 5, 5) == pytest.approx(0.8, abs=1e-9)
+    assert seed_statistics.welch_power(497.0, 151.0, 362.0, 5, 5) == pytest.approx(0.79, abs=0.01)
+    assert seed_statistics.welch_power(497.0, 151.0, 362.0, 7, 7) == pytest.approx(0.92, abs=0.01)
+    gap = seed_statistics.detectable_gap(151.0, 362.0, 5)
+    assert seed_statistics.welch_power(gap, 151.0, 362.0, 5, 5) == pytest.approx(0.8, abs=1e-9)
     assert 497.0 < gap < 510.0
     # Equal spreads: Welch's degrees of freedom are 2 (n - 1), and the power is Student's test's, exactly.
     ncp = 1.0 / np.sqrt(2 / 5)
-    assert statistics.welch_power(1.0, 1.0, 1.0, 5, 5) == pytest.approx(stats.nct.sf(stats.t.ppf(0.95, 8), 8, ncp))
+    assert seed_statistics.welch_power(1.0, 1.0, 1.0, 5, 5) == pytest.approx(stats.nct.sf(stats.t.ppf(0.95, 8), 8, ncp))
     # More seeds detect smaller gaps; the t's heavier tails make every gap larger than the normal approximation's.
-    gaps = [statistics.detectable_gap(1.0, 1.0, n) for n in (3, 5, 7, 13)]
+    gaps = [seed_statistics.detectable_gap(1.0, 1.0, n) for n in (3, 5, 7, 13)]
     assert gaps == sorted(gaps, reverse=True)
     assert gaps[1] > (stats.norm.ppf(0.95) + stats.norm.ppf(0.8)) * np.sqrt(2 / 5)
