@@ -1123,7 +1123,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         action="store_true",
         help="lay SusACER runs out on an E0 x T_E grid per env beside the paper's ablation (ablation.{csv,md,png})",
     )
+    parser.add_argument("--tensorboard", action="store_true",
+                        help="write each run folder's TensorBoard events from its CSV files (where it has none: "
+                             "results/ keeps the CSV files only), then stop")
     args = parser.parse_args(argv)
+    if args.tensorboard:
+        from susacer_jax.run.logger import events_from_files
+
+        written = [p for p in map(events_from_files, find_runs(args.paths)) if p is not None]
+        print(f"wrote TensorBoard events for {len(written)} run folders (tensorboard --logdir {' '.join(args.paths)})")
+        return 0
     try:
         if args.interval is not None and args.interval <= 0:
             raise ReportError(f"--interval must be > 0, got {args.interval}")

@@ -266,6 +266,23 @@ def test_tensorboard_scalars_beside_the_csv(reference_run):
     assert [v for _, v in scalars["train/mean_weight"]] == pytest.approx([float(r["mean_weight"]) for r in metrics])
 
 
+def test_tensorboard_events_rewritten_from_the_csv_files_are_the_ones_written_in_training(reference_run, tmp_path):
+    """results/ keeps a run's CSV files, not its events: ``report --tensorboard`` writes them again, the same eval/
+    and train/ scalars (to float32, as TensorBoard stores them), and leaves a folder that has events alone."""
+    from susacer_jax import report
+
+    copy = tmp_path / "run"
+    shutil.copytree(reference_run, copy, ignore=shutil.ignore_patterns("tensorboard", "checkpoints"))
+    assert report.main(["--tensorboard", str(tmp_path)]) == 0
+    ours, theirs = _read_scalars(copy / "tensorboard"), _read_scalars(reference_run / "tensorboard")
+    assert sorted(ours) == sorted(tag for tag in theirs if not tag.startswith("perf/"))
+    for tag, values in ours.items():
+        assert values == theirs[tag], tag
+    before = sorted(p.name for p in (copy / "tensorboard").iterdir())
+    assert report.main(["--tensorboard", str(tmp_path)]) == 0
+    assert sorted(p.name for p in (copy / "tensorboard").iterdir()) == before
+
+
 class _Terminal(io.StringIO):
     def isatty(self):
         return True

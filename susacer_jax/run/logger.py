@@ -172,3 +172,41 @@ class RunLogger:
             except OSError:
                 if not quiet:
                     raise
+
+
+def events_from_files(run_dir: str | Path) -> Path | None:
+    """Write a run's TensorBoard scalars from its evaluations.csv and metrics.csv: the ``eval/`` and ``train/``
+    scalars it wrote while it trained (not ``perf/``, which the files do not hold). For run folders kept without
+    their events (results/ commits the CSV files only). Returns the events file, or None where the folder already
+    has one (it is left as it is)."""
+    import csv
+
+    run_dir = Path(run_dir)
+    folder = run_dir / TENSORBOARD_FOLDER
+    if folder.is_dir() and any(folder.glob("events.out.tfevents.*")):
+        return None
+
+    def rows(name: str) -> list[dict]:
+        path = run_dir / name
+        if not path.is_file():
+            return []
+        with open(path, newline="") as f:
+            return [{k: _number(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+    metrics = {int(row["step"]): row for row in rows("metrics.csv")}
+    evaluations = rows("evaluations.csv")
+    logger = RunLogger({"progress": False, "tensorboard": True}, run_dir, total_steps=0)
+    try:
+        for row in evaluations:
+            logger.evaluation(int(row["step"]), row, metrics.get(int(row["step"])))
+        path = logger.writer.path
+    finally:
+        logger.close()
+    return path
+
+
+def _number(text: str | None) -> float | str | None:
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return text
