@@ -74,3 +74,17 @@ def test_the_summary_names_the_code_at_the_start_of_each_part_not_at_the_end(tmp
     task = [f"resume={stopped}", "checkpoint.stop_after=null"]
     train(checkpoint.resume_config(stopped, task, compose_config(*overrides, *task)), stopped, log=QUIET)
     assert json.loads((stopped / "summary.json").read_text())["code"] == "aaaa, resumed at bbbb"
+
+
+def test_the_summary_names_the_cpu_of_each_part(tmp_path, monkeypatch):
+    """cpu_description is replaced (what it isolates: a run resumed on another machine): a run resumed on a CPU of
+    other vector extensions names both, as it names both commits."""
+    overrides = cell_overrides("spring", "susacer")
+    stopped = tmp_path / "stopped"
+    monkeypatch.setattr(loop, "cpu_description", lambda: "EPYC, 2 cores, avx2")
+    train(compose_config(*overrides, "checkpoint.stop_after=0.001"), stopped, log=QUIET)
+    monkeypatch.setattr(loop, "cpu_description", lambda: "EPYC, 2 cores, avx2/avx512f")
+    task = [f"resume={stopped}", "checkpoint.stop_after=null"]
+    train(checkpoint.resume_config(stopped, task, compose_config(*overrides, *task)), stopped, log=QUIET)
+    summary = json.loads((stopped / "summary.json").read_text())
+    assert summary["cpu"] == "EPYC, 2 cores, avx2, resumed at EPYC, 2 cores, avx2/avx512f"

@@ -24,7 +24,7 @@ from susacer_jax.run.evaluation import make_evaluator
 from susacer_jax.run.folder import RunFolder, resolved_config
 from susacer_jax.run.logger import RunLogger, format_duration, sweep_line
 from susacer_jax.run.plan import RunPlan, build_agent, make_env, plan_run
-from susacer_jax.run.provenance import code_version, provenance, resumed_code
+from susacer_jax.run.provenance import code_version, cpu_description, provenance, resumed_code
 
 
 class TrainingDiverged(RuntimeError):
@@ -169,8 +169,9 @@ def run_program(program: Program, cfgs: Sequence[DictConfig], run_dirs: Sequence
     folders = [RunFolder(d, resolved_config(c, program.train_env.backend), program.train_env.dt)
                for c, d in zip(cfgs, run_dirs, strict=True)]
     restored = _restored(cfgs, folders, log)
-    # The code that makes this run's numbers, read now: a commit while it trains must not be what its summary names.
-    code = code_version()
+    # The code and CPU that make this run's numbers, read now: a commit while it trains must not be what its summary
+    # names.
+    code, cpu = code_version(), cpu_description()
     loop = {"chunk": 0, "train_s": 0.0, "eval_s": 0.0, "wall_s": 0.0}
     if restored is not None:
         # After compiling: restored arrays are committed to their device, which would lower to another program
@@ -180,6 +181,7 @@ def run_program(program: Program, cfgs: Sequence[DictConfig], run_dirs: Sequence
                                                                                  strict=True)])
         loop = {k: restored[0].loop[k] for k in loop}
         code = resumed_code(restored[0].loop.get("code"), code)
+        cpu = resumed_code(restored[0].loop.get("cpu"), cpu)
         if program.begin_episodes is not None:  # the same fresh episodes as the uninterrupted run began here
             state = program.begin_episodes(state, loop["chunk"])
         for r, folder in zip(restored, folders, strict=True):
@@ -210,7 +212,7 @@ def run_program(program: Program, cfgs: Sequence[DictConfig], run_dirs: Sequence
         for i, point_state in enumerate(program.split(state)):
             if i in live:
                 checkpoint.save(folders[i].path, chunk * plan.steps_per_chunk, point_state,
-                                {**loop, "code": code, "evaluations": folders[i].evaluations,
+                                {**loop, "code": code, "cpu": cpu, "evaluations": folders[i].evaluations,
                                  "metrics": folders[i].metrics},
                                 ckpt_settings)
         last_saved = chunk
@@ -288,7 +290,7 @@ def run_program(program: Program, cfgs: Sequence[DictConfig], run_dirs: Sequence
         "eval_s": loop["eval_s"],
         "env_steps_per_s": plan.env_steps / loop["train_s"] if loop["train_s"] else math.nan,
         **program.summary,
-        **provenance(code),
+        **provenance(code, cpu),
     }
     summaries = [folders[i].finish(**common) if i in live else None for i in range(len(cfgs))]
     if single:

@@ -68,17 +68,18 @@ def now() -> str:
 
 
 def resumed_code(before: str | None, current: str) -> str:
-    """The code of a run whose earlier part ran ``before`` (None: its checkpoint predates this record) and which
-    resumes under ``current``: "<before>, resumed at <current>" where the two differ, so a summary names every
-    version that made its numbers."""
+    """The code (or the CPU) of a run whose earlier part ran ``before`` (None: its checkpoint predates this record)
+    and which resumes under ``current``: "<before>, resumed at <current>" where the two differ, so a summary names
+    every version that made its numbers, and every CPU (a resume on a CPU of other vector extensions continues with
+    other roundings: ``VECTOR_EXTENSIONS``)."""
     before = "not recorded" if before is None else before
     last = before.rsplit("resumed at ", 1)[-1]
     return before if last == current else f"{before}, resumed at {current}"
 
 
-def provenance(code: str) -> dict[str, str]:
-    """{"code": ``code``, "cpu": CPU, "finished": UTC time} of a run ending now.
+def provenance(code: str, cpu: str | None = None) -> dict[str, str]:
+    """{"code": ``code``, "cpu": ``cpu`` (default: this CPU), "finished": UTC time} of a run ending now.
 
     ``code`` is taken when the run starts (``code_version()``, then ``resumed_code`` at each resume), not here: a
     commit made while a run goes on changes nothing the run computes, and at its end would name code it never ran."""
-    return {"code": code, "cpu": cpu_description(), "finished": now()}
+    return {"code": code, "cpu": cpu_description() if cpu is None else cpu, "finished": now()}
