@@ -208,9 +208,9 @@ def test_ppo_rollout_per_device_equals_the_one_device_rollout():
     the noise drawn for all four), the same episode starts although each device redraws its own share of the reset
     pool at its own steps, and the same summed episode counts.
 
-    Tolerance: the physics of 2 envs per program rounds differently from that of 4 (up to 2e-5 of the values
-    measured); 1e-4 relative leaves room, while a wrong row of noise moves actions by O(1) and a wrong start moves
-    the observations by the reset noise, 5e-3."""
+    Tolerance: the physics of 2 envs per program rounds differently from that of 4 (up to 2e-5 of the values on an
+    AVX2 CPU, 1.1e-4 on an AVX-512 one); 1e-3 relative leaves room, while a wrong row of noise moves actions by O(1)
+    and a wrong start moves the observations by the reset noise, 5e-3, five times the tolerance."""
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
     done = subprocess.run([sys.executable, "-c", PPO_ROLLOUT_SCRIPT], cwd=REPO, env=env, capture_output=True,
                           text=True, timeout=600)
@@ -219,7 +219,7 @@ def test_ppo_rollout_per_device_equals_the_one_device_rollout():
     assert out["devices_True"] == 2 and out["devices_False"] == 1
     assert out["rollout_spec"] in ("P(None, 'envs')", "PartitionSpec(None, 'envs')"), out
     assert min(out["ends_per_env"]) >= 4, out  # every slot took at least 4 fresh starts: the pool was redrawn
-    assert out["max_relative_difference"] <= 1e-4, out
+    assert out["max_relative_difference"] <= 1e-3, out
 
 
 OFF_POLICY_COLLECT_SCRIPT = textwrap.dedent("""
