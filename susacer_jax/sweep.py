@@ -69,8 +69,9 @@ SUMMARY_TAIL = (
 )
 
 @dataclasses.dataclass(frozen=True)
-class Program:
-    """Sweep points that share one compiled program: ``points`` index the sweep's configs."""
+class PointGroup:
+    """Sweep points that share one compiled program (they differ only in swept numbers): ``points`` index the
+    sweep's configs. Not ``run.loop.Program``, the compiled program itself."""
 
     index: int
     points: tuple[int, ...]
@@ -129,7 +130,7 @@ def check_max_parallel(max_parallel: Any) -> int | None:
     return max_parallel
 
 
-def plan_sweep(cfgs: Sequence[DictConfig], overrides: Sequence[Sequence[str]] | None = None) -> list[Program]:
+def plan_sweep(cfgs: Sequence[DictConfig], overrides: Sequence[Sequence[str]] | None = None) -> list[PointGroup]:
     """Check every point's config (plan_run, and the env's name/backend) and group the points into programs.
 
     Raises ConfigError (one line: the field first, then which point) before anything is compiled.
@@ -159,7 +160,7 @@ def plan_sweep(cfgs: Sequence[DictConfig], overrides: Sequence[Sequence[str]] | 
     for number, points in enumerate(by_key.values()):
         first = cfgs[points[0]]
         programs.append(
-            Program(
+            PointGroup(
                 index=number,
                 points=tuple(points),
                 plan=plans[points[0]],
@@ -169,7 +170,7 @@ def plan_sweep(cfgs: Sequence[DictConfig], overrides: Sequence[Sequence[str]] | 
     return programs
 
 
-def static_differences(cfgs: Sequence[DictConfig], programs: Sequence[Program]) -> list[str]:
+def static_differences(cfgs: Sequence[DictConfig], programs: Sequence[PointGroup]) -> list[str]:
     """The non-swept config keys whose values differ between programs (why they are separate)."""
     flats = [flat_config(cfgs[p.points[0]]) for p in programs]
     swept = set(_ordered_union(point_swept_keys(flat) for flat in flats))
@@ -267,7 +268,7 @@ def run_sweep(
     else:
         log(f"sweep | {len(cfgs)} points as one vectorised program")
 
-    def record(point: int, program: Program, summary: dict[str, Any]) -> None:
+    def record(point: int, program: PointGroup, summary: dict[str, Any]) -> None:
         summaries[point] = summary
         rows[point] = {
             "point": point,
@@ -330,7 +331,7 @@ class _ProgramRunner:
     """One program: the env, the agent and the three batched functions (init, chunk, evaluation), sharded over a
     1-D device mesh; the chunk and the evaluator are compiled once and serve every piece."""
 
-    def __init__(self, program: Program, max_parallel: int | None):
+    def __init__(self, program: PointGroup, max_parallel: int | None):
         self.program = program
         self.plan = plan = program.plan
         self.train_env = make_env(program.config, program.config.num_envs)
