@@ -65,9 +65,10 @@ from hydra import compose, initialize_config_dir
 from measure import import_brax, provenance, take_turns, use_host_devices
 
 import envs
+from susacer_jax.paths import config_dir
 from susacer_jax.run.loop import train
 
-CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "configs")
+CONFIG_DIR = str(config_dir())
 NUM_ENVS = 64
 ALGOS = ("ppo", "sac", "sussac", "susacer")
 # --steps, --envs and --evals when not given

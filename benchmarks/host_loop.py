@@ -52,9 +52,10 @@ from measure import log, provenance
 
 import envs
 from envs import host_env, host_vec_env
+from susacer_jax.paths import config_dir
 from susacer_jax.run.loop import train
 
-CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "configs")
+CONFIG_DIR = str(config_dir())
 # env steps/s of the authors' released code and of sbx's SAC on PyBullet hopper (docs/benchmarks.md, host loop)
 RELEASED_CODE_STEPS_PER_S, SBX_SAC_STEPS_PER_S, PAPER_STEPS = 42.0, 287.0, 3_000_000
 

@@ -6,7 +6,7 @@
 Both sides are measured end to end as a user runs them, from the shell: the vectorised side is one process,
 ``python -m susacer_jax.train -m env=hopper algo.e0=2,4,8 algo.te=3e4,1e5,3e5 hydra/launcher=vectorized``; the
 sequential side is 9 processes ``python -m susacer_jax.train env=hopper algo.e0=.. algo.te=..`` run one after
-another. Everything else is the embedded default (configs/config.yaml, configs/algo/susacer.yaml: num_envs 64,
+another. Everything else is the embedded default (config.yaml, algo/susacer.yaml of susacer_jax/configs: num_envs 64,
 4 updates of batch 256 per vector step, 256-256 networks, evaluation every 3e4 steps). Each side gets its own
 empty JAX compilation cache, so the sequential runs 2..9 load run 1's compiled program from disk (as they would
 for a user) and the vectorised job compiles once.

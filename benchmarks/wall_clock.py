@@ -53,7 +53,9 @@ from pathlib import Path
 import numpy as np
 from measure import import_brax, log, provenance, use_host_devices
 
-CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "configs")
+from susacer_jax.paths import config_dir
+
+CONFIG_DIR = str(config_dir())
 TRAINERS = ("susacer", "ppo", "brax_ppo", "brax_sac")
 OURS, BRAX = ("susacer", "ppo"), ("brax_ppo", "brax_sac")
 COLUMNS = ("wall_s", "env_steps", "return", "x_velocity")

@@ -51,11 +51,11 @@ import yaml
 
 from susacer_jax import config
 from susacer_jax.config import ConfigError
+from susacer_jax.paths import config_dir, config_group
 from susacer_jax.run import checkpoint
 from susacer_jax.time_scale import env_steps_per_budget_step
 
-REPO = Path(__file__).resolve().parents[1]
-CAMPAIGN_DIR = REPO / "configs" / "campaign"
+CAMPAIGN_DIR = config_group("campaign")
 RUNNING = "RUNNING"  # a run folder's marker while a campaign process trains it: the pid
 LOG = "train.log"  # each run's console output, appended by every sitting
 CAMPAIGN_KEYS = ("root", "workers", "stop_after", "finish_runs", "keep_checkpoints", "checkpoint_root", "overrides",
@@ -117,9 +117,10 @@ class Campaign:
 def load(name_or_path: str, *, workers: int | None = None, stop_after: str | float | None = None,
          finish_runs: bool | None = None, root: str | os.PathLike | None = None,
          compose: Callable[[list[str]], Any] | None = None) -> Campaign:
-    """The campaign ``configs/campaign/NAME.yaml`` (or a path to a yaml file), checked; keyword arguments override
-    the file's ``workers``, ``stop_after``, ``finish_runs`` and ``root``. ``compose(overrides)`` composes one run's
-    config (default: Hydra's compose API over ``configs/``)."""
+    """The campaign ``configs/campaign/NAME.yaml`` of the package (or a path to a yaml file), checked; keyword
+    arguments override the file's ``workers``, ``stop_after``, ``finish_runs`` and ``root`` (a relative root is taken
+    from the current folder). ``compose(overrides)`` composes one run's config (default: Hydra's compose API over the
+    package's ``configs/``)."""
     path = Path(name_or_path)
     if not path.suffix:
         path = CAMPAIGN_DIR / f"{name_or_path}.yaml"
@@ -147,7 +148,7 @@ def load(name_or_path: str, *, workers: int | None = None, stop_after: str | flo
                           "checkpoints in its run folder)")
     root = Path(root if root is not None else spec.get("root") or f"results/{path.stem}")
     if not root.is_absolute():
-        root = REPO / root
+        root = Path.cwd() / root
     common = _overrides(spec.get("overrides"), "campaign.overrides")
     grids = spec.get("grids")
     if not isinstance(grids, list) or not grids:
@@ -245,18 +246,18 @@ def _grid_points(grid: Any, field: str, common: tuple[str, ...], root: Path, com
 
 
 def available(group: str) -> list[str]:
-    """The names of ``configs/<group>/*.yaml``."""
-    return sorted(p.stem for p in (REPO / "configs" / group).glob("*.yaml"))
+    """The names of ``susacer_jax/configs/<group>/*.yaml``."""
+    return sorted(p.stem for p in config_group(group).glob("*.yaml"))
 
 
 def compose_config(overrides: list[str]) -> Any:
-    """One run's config, composed by Hydra from ``configs/`` as ``python -m susacer_jax.train`` composes it."""
+    """One run's config, composed by Hydra from the package's ``configs/`` as ``python -m susacer_jax.train`` does."""
     from hydra import compose, initialize_config_dir
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
     try:
-        with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
+        with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
             return compose("config", overrides=overrides)
     except (HydraException, OmegaConfBaseException) as error:
         raise ConfigError(f"campaign overrides {' '.join(overrides)}: {str(error).splitlines()[0]}") from None
@@ -434,7 +435,7 @@ def run_job(job: Job, cores: Sequence[int], campaign: Campaign, deadline: float 
     with open(point.run_dir / LOG, "a") as out:
         out.write(f"\n$ {' '.join(command[1:])}   # cores {sorted(cores)}, {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
         out.flush()
-        process = subprocess.Popen(pinned, cwd=REPO, env=env, stdout=out, stderr=subprocess.STDOUT,
+        process = subprocess.Popen(pinned, env=env, stdout=out, stderr=subprocess.STDOUT,
                                    stdin=subprocess.DEVNULL)
         (point.run_dir / RUNNING).write_text(f"{process.pid}\n")
         try:
@@ -593,7 +594,7 @@ def submit_slurm(campaign: Campaign, parameters: dict[str, Any], log: Callable[[
         if before is not None:
             executor.update_parameters(slurm_additional_parameters={"dependency": f"afterok:{before.job_id}"})
         command = train_command(job, None, resume=before is not None)
-        handle = executor.submit(subprocess.run, command, cwd=str(REPO), check=True)
+        handle = executor.submit(subprocess.run, command, cwd=str(Path.cwd()), check=True)
         executor.update_parameters(slurm_additional_parameters={})
         last[job.point.run_dir] = handle
         submitted.append(handle)
@@ -603,7 +604,7 @@ def submit_slurm(campaign: Campaign, parameters: dict[str, Any], log: Callable[[
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m susacer_jax.campaign", description=__doc__.splitlines()[0])
-    parser.add_argument("campaign", help="a name under configs/campaign/ or a path to a campaign yaml file")
+    parser.add_argument("campaign", help="a name under susacer_jax/configs/campaign/ or a path to a campaign yaml file")
     parser.add_argument("--status", action="store_true", help="print each point's state and an ETA; run nothing")
     parser.add_argument("--workers", type=int, help="runs at once (default: the file's, else one per core)")
     parser.add_argument("--stop-after", help="stop cleanly at the first checkpoint after this duration (2h, 90m)")

@@ -45,6 +45,7 @@ import yaml
 from susacer_jax import scores, seed_statistics
 from susacer_jax.figures import figure, finish_axes, write_png
 from susacer_jax.files import csv_text, write_atomic
+from susacer_jax.paths import config_group
 from susacer_jax.time_scale import env_steps_per_budget_step, time_scale_of
 
 EVALUATIONS = "evaluations.csv"
@@ -336,12 +337,13 @@ SETTING_KEYS = ("num_envs",)
 SETTING_ALGO_EXCLUDED = ("name", "e0", "te")
 
 
-ALGO_CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs" / "algo"
+ALGO_CONFIG_DIR = config_group("algo")
 
 
 @functools.cache
 def algo_defaults(name: str) -> dict:
-    """``configs/algo/<name>.yaml`` with the files its defaults list names merged under it ({} for no such file)."""
+    """The package's ``configs/algo/<name>.yaml`` with the files its defaults list names merged under it ({} for no
+    such file)."""
     path = ALGO_CONFIG_DIR / f"{name}.yaml"
     if not path.is_file():
         return {}
@@ -722,8 +724,8 @@ IMPROVEMENT_PAIRS = (("susacer", "acer"), ("sussac", "sac"))  # an algorithm wit
 
 def campaign_budgets(path: Path) -> list[int] | None:
     """The grid budgets of the campaign whose results root is ``path`` (``results/NAME`` with a
-    ``configs/campaign/NAME.yaml``), or None when ``path`` is not one."""
-    spec_path = Path(__file__).resolve().parents[1] / "configs" / "campaign" / f"{Path(path).name}.yaml"
+    ``susacer_jax/configs/campaign/NAME.yaml``), or None when ``path`` is not one."""
+    spec_path = config_group("campaign") / f"{Path(path).name}.yaml"
     if not spec_path.is_file():
         return None
     spec = yaml.safe_load(spec_path.read_text()) or {}

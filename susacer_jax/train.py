@@ -1,7 +1,7 @@
 """Train any registered algorithm: ``python -m susacer_jax.train env=hopper algo=susacer num_envs=64 seed=0``.
 
-The command line (Hydra: ``configs/`` is the config tree, ``-m`` sweeps, ``resume=RUN_DIR`` continues a run). The
-loop itself is ``susacer_jax.run.loop.train``, which also serves sweeps and campaigns.
+The command line (Hydra: the package's ``configs/`` is the config tree, ``-m`` sweeps, ``resume=RUN_DIR`` continues a
+run). The loop itself is ``susacer_jax.run.loop.train``, which also serves sweeps and campaigns.
 
 Before Hydra makes a run folder, ``preflight`` composes the command line's config (a sweep's first point) and checks
 it: a bad override, a key that no config file defines (``+algo.actor_lrr=1e-3``) or a bad value stops with one
@@ -12,7 +12,6 @@ so and exits 0 without touching the run folder.
 import difflib
 import logging
 import sys
-from pathlib import Path
 
 import hydra
 import jax.numpy as jnp
@@ -20,11 +19,12 @@ from omegaconf import DictConfig, OmegaConf
 
 import envs
 from susacer_jax.config import ConfigError
+from susacer_jax.paths import config_dir
 from susacer_jax.run import checkpoint
 from susacer_jax.run.loop import TrainingDiverged, nothing_to_train, train
 from susacer_jax.run.plan import plan_run
 
-CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
+CONFIG_DIR = config_dir()
 # Hydra's own flags: a command line with any other flag (--cfg, --help, --info, ...) is Hydra's to handle.
 MULTIRUN_FLAGS = ("-m", "--multirun")
 EXIT_BAD_INPUT = 2  # every bad-input error of the project's command lines (argparse's code too)
@@ -79,7 +79,7 @@ def preflight(argv: list[str]) -> int | None:
 
 
 def _is_group(name: str) -> bool:
-    """A config group (``+sweep=ablation``), not a key: a folder of configs/ or one of Hydra's own groups."""
+    """A config group (``+sweep=ablation``), not a key: a folder of the config tree or one of Hydra's own groups."""
     return name.startswith("hydra") or (CONFIG_DIR / name.split("@")[0]).is_dir()
 
 
@@ -148,12 +148,12 @@ def _run_dir_resolver(resume: str | None, default: str) -> str:
 
 
 def register_resolvers() -> None:
-    """The resolver configs/config.yaml's hydra.run.dir uses (Hydra resolves it before the task starts)."""
+    """The resolver susacer_jax/configs/config.yaml's hydra.run.dir uses (Hydra resolves it before the task starts)."""
     if not OmegaConf.has_resolver("susacer_run_dir"):
         OmegaConf.register_new_resolver("susacer_run_dir", _run_dir_resolver)
 
 
-@hydra.main(config_path="../configs", config_name="config", version_base="1.3")
+@hydra.main(config_path="configs", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     from hydra.core.hydra_config import HydraConfig
 

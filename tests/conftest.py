@@ -5,14 +5,14 @@ import contextlib
 import functools
 import os
 from collections import Counter
-from pathlib import Path
 
 import pytest
 from hydra import compose, initialize_config_dir
 
 import envs
+from susacer_jax.paths import config_dir
 
-CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "configs")
+CONFIG_DIR = str(config_dir())
 
 # A run that takes seconds: a small Brax env, small networks, a short budget.
 TINY = [

@@ -44,7 +44,8 @@ OFF_POLICY = {
 PPO = ["algo=ppo", "algo.horizon=8", "algo.minibatch_size=8", "algo.epochs=2", "algo.hidden_sizes=[16,16]",
        "algo.lr_schedule=constant", "algo.target_kl=null"]
 BRAX = [*TINY]  # inverted_pendulum on Brax's generalized pipeline, 4 envs, 1200 steps
-# Hopper without its tuned settings (configs/tuned/): the golden runs test the code paths, at configs/algo/ alone.
+# Hopper without its tuned settings (susacer_jax/configs/tuned/): the golden runs test the code paths, at the
+# configs/algo/ files alone.
 PYBULLET = [*TINY, "env=hopper", "~tuned@algo", "env.backend=pybullet", "num_envs=2", "env.episode_length=60",
             "eval.episodes=1", "total_timesteps=800"]
 

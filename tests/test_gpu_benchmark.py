@@ -23,7 +23,7 @@ def _sized(trainer, num_envs):
 
 
 def test_the_sizing_rule_keeps_the_defaults_at_64_envs_and_what_each_env_sees_at_4096():
-    # At the defaults' 64 envs the rule gives the defaults (configs/algo/susacer.yaml, configs/config.yaml).
+    # At the defaults' 64 envs the rule gives the defaults (algo/susacer.yaml and config.yaml of susacer_jax/configs/).
     assert _sized("susacer", 64) == {
         "num_envs": "64", "algo.buffer_size": "1000000", "algo.learning_starts": "10000", "algo.te": "30000",
         "algo.batch_size": "256", "algo.updates_per_step": "0.0625", "total_timesteps": "2000000",

@@ -17,7 +17,8 @@ def _git(repo, *args):
 
 def test_dirty_counts_the_code_not_results_or_docs(tmp_path):
     repo = tmp_path / "repo"
-    for name in ("susacer_jax/agent.py", "configs/config.yaml", "results/run/evaluations.csv", "docs/results.md"):
+    for name in ("susacer_jax/agent.py", "susacer_jax/configs/config.yaml", "results/run/evaluations.csv",
+                 "docs/results.md"):
         (repo / name).parent.mkdir(parents=True, exist_ok=True)
         (repo / name).write_text("1\n")
     _git(repo, "init", "-q")
@@ -31,12 +32,16 @@ def test_dirty_counts_the_code_not_results_or_docs(tmp_path):
     (repo / "docs/results.md").write_text("2\n")
     assert code_version(repo) == clean
     # A changed config, or a new module not yet committed, does not.
-    (repo / "configs/config.yaml").write_text("2\n")
+    (repo / "susacer_jax/configs/config.yaml").write_text("2\n")
     assert code_version(repo) == clean + "-dirty"
-    _git(repo, "checkout", "--", "configs/config.yaml")
+    _git(repo, "checkout", "--", "susacer_jax/configs/config.yaml")
     (repo / "susacer_jax/new.py").write_text("x = 1\n")
     assert code_version(repo) == clean + "-dirty"
-    assert code_version(tmp_path / "not_a_repo") == "unknown"
+    (tmp_path / "not_a_repo").mkdir()
+    assert code_version(tmp_path / "not_a_repo") == "not a git checkout"
+    # An installed package inside some other checkout (a virtual environment in a repository) is not one either.
+    (repo / "venv/lib/site").mkdir(parents=True)
+    assert code_version(repo / "venv/lib/site") == "not a git checkout"
 
 
 def test_the_default_checkout_is_the_one_holding_the_code_paths():

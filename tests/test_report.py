@@ -336,7 +336,7 @@ def test_budget_report_counts_runs_that_reached_each_budget_and_labels_the_paper
     for seed, returns in enumerate(([0, 500], [0, 600], [0, 950])):
         make_run(root / "hopper-acer" / f"seed{seed}", algo="acer", seed=seed, steps=[0, 100_000], returns=returns,
                  total=100_000)
-    assert report.campaign_budgets(root) == [100_000, 300_000]  # configs/campaign/paper_reduced.yaml
+    assert report.campaign_budgets(root) == [100_000, 300_000]  # susacer_jax/configs/campaign/paper_reduced.yaml
     page = tmp_path / "docs" / "results.md"
     assert report.main([str(root), "--out", str(tmp_path / "out"), "--page", str(page)]) == 0
     rows = read_csv(tmp_path / "out" / "results.csv")

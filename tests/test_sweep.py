@@ -1,5 +1,5 @@
 """Sweeps as one vmapped program (susacer_jax.sweep), its Hydra launcher, the device mesh, submitit, the ablation,
-and the files in configs/sweep/.
+and the files in susacer_jax/configs/sweep/.
 
 Compile cost dominates here (each distinct program takes ~30-60 s to compile on 2 busy CPU cores, a few seconds
 from JAX's persistent cache), so the tests share one 3-point sweep and one single run (module fixture), compile
@@ -272,7 +272,7 @@ def test_slurm_launcher_config_composes():
     assert (launcher.gpus_per_node, launcher.timeout_min, launcher.max_num_timeout) == (1, 720, 0)
 
 
-# Every file in configs/sweep/, with the overrides its header's commands give (beside env=hopper).
+# Every file in susacer_jax/configs/sweep/, with the overrides its header's commands give (beside env=hopper).
 SWEEP_FILES = {
     "default": [],
     "ablation": [],

@@ -1,4 +1,4 @@
-"""Per-env tuned settings (configs/tuned/<env>_<algo>.yaml): what takes them and what does not."""
+"""Per-env tuned settings (susacer_jax/configs/tuned/<env>_<algo>.yaml): what takes them and what does not."""
 
 from pathlib import Path
 
@@ -32,7 +32,7 @@ def test_hopper_and_ant_take_their_tuned_settings():
     # PPO on ant: the entropy bonus of docs/tuning.md's "PPO" section; PPO on hopper keeps configs/algo/ppo.yaml.
     assert compose_config("env=ant", "algo=ppo").algo.entropy_coef == 0.01
     assert compose_config("env=hopper", "algo=ppo").algo.entropy_coef == 0.0
-    # Envs without a tuned file keep configs/algo/.
+    # Envs without a tuned file keep susacer_jax/configs/algo/.
     a = compose_config("env=halfcheetah").algo
     assert (a.gamma, a.normalize_obs, a.lr_schedule) == (0.99, False, "constant")
     # The command line still wins, and ~tuned@algo drops the tuned file.

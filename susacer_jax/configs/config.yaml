@@ -4,14 +4,14 @@
 defaults:
   - env: ant
   - algo: susacer
-  # The algorithm's settings tuned for the chosen env (configs/tuned/<env>_<algo>.yaml), if it has them; experiments
+  # The algorithm's settings tuned for the chosen env (susacer_jax/configs/tuned/<env>_<algo>.yaml), if it has them; experiments
   # and the tuning sweeps leave them out (override /tuned@algo: null).
   - optional tuned@algo: ${env}_${algo}
   - logger: default
   - checkpoint: default
   - _self_
   - experiment: null
-  # An experiment's settings for the chosen algorithm (configs/protocol/<experiment>_<algo>.yaml), if it has them.
+  # An experiment's settings for the chosen algorithm (susacer_jax/configs/protocol/<experiment>_<algo>.yaml), if it has them.
   - optional protocol@algo: ${experiment}_${algo}
 
 num_envs: 64            # parallel training environments

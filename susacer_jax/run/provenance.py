@@ -41,12 +41,13 @@ def cpu_description() -> str:
 
 # What makes a run's numbers: a change here marks the run "-dirty". Results, docs, tests and benchmarks do not: a
 # campaign's own run folders are tracked files that change while it runs, and a docs edit beside it changes nothing.
-CODE_PATHS = ("susacer_jax", "envs", "hydra_plugins", "configs", "pyproject.toml")
+CODE_PATHS = ("susacer_jax", "envs", "hydra_plugins", "pyproject.toml")  # the configs are in susacer_jax/
 
 
 def code_version(repo: Path = REPO) -> str:
     """The checkout's commit (short hash), with "-dirty" when the code (CODE_PATHS: tracked changes and new files)
-    differs from it; "unknown" outside git.
+    differs from it; "not a git checkout" for an installed package (``repo`` is not the top of a git work tree),
+    "unknown" where git itself is missing.
 
     A dirty tree is common while a long campaign runs beside development: the golden runs (tests/test_golden.py)
     are what keep such runs' numbers those of the commit."""
@@ -55,8 +56,12 @@ def code_version(repo: Path = REPO) -> str:
                               check=True).stdout.strip()
 
     try:
+        if Path(git("rev-parse", "--show-toplevel")).resolve() != Path(repo).resolve():
+            return "not a git checkout"
         commit = git("rev-parse", "--short=10", "HEAD")
         dirty = bool(git("status", "--porcelain", "--untracked-files=normal", "--", *CODE_PATHS))
+    except subprocess.CalledProcessError:
+        return "not a git checkout"
     except (OSError, subprocess.SubprocessError):
         return "unknown"
     return commit + ("-dirty" if dirty else "")

@@ -15,7 +15,7 @@ target_kl: 0.02         # stop a rollout's updates once approx KL > 1.5 * target
 value_clip: null        # null = none; see value_clip_mode
 value_clip_mode: loss   # loss: min((V - R)^2, value_clip) (RLlib vf_clip_param); delta: SB3 clip_range_vf
 value_coef: 0.5
-entropy_coef: 0.0       # ant takes 0.01 (configs/tuned/ant_ppo.yaml)
+entropy_coef: 0.0       # ant takes 0.01 (susacer_jax/configs/tuned/ant_ppo.yaml)
 max_grad_norm: 0.5
 normalize_obs: true     # running mean/std of observations (kept in actor_params, used by the evaluator too)
 init_log_std: 0.0

@@ -1,6 +1,6 @@
 # The paper's protocol at reduced budgets, on the paper's own PyBullet suite (docs/results.md).
 # Every run: one environment, one update per env step, the paper's hyperparameters and each env's best sustain
-# schedule (configs/experiment/paper_<env>.yaml, configs/protocol/paper_<env>_<algo>.yaml); evaluation every 1e4
+# schedule (susacer_jax/configs/experiment/paper_<env>.yaml, susacer_jax/configs/protocol/paper_<env>_<algo>.yaml); evaluation every 1e4
 # env steps with 5 mean-action episodes. Grids in order of priority; a point named twice is one run, extended.
 #   python -m susacer_jax.campaign paper_reduced --stop-after 2h     # advance it; call again to continue
 #   python -m susacer_jax.campaign paper_reduced --status

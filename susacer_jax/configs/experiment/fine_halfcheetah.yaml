@@ -1,5 +1,5 @@
 # @package _global_
-# Brax halfcheetah (the default backend, spring) for the time-scale campaign (configs/campaign/time_scale.yaml): the same
+# Brax halfcheetah (the default backend, spring) for the time-scale campaign (susacer_jax/configs/campaign/time_scale.yaml): the same
 # run at env.time_scale = 1, 3, 10 (docs/algorithm.md, "Finer control"). 4 envs and 1/4 update per env step (one
 # update per vector step at k = 1), so that at k = 3 and 10 the update cadence of keep_in_seconds.updates stays
 # whole (one update per 3 or 10 vector steps). Budgets and intervals count steps of the env's own control step.

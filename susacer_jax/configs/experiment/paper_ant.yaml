@@ -1,7 +1,7 @@
 # @package _global_
 # The paper's protocol on PyBullet ant (docs/algorithm.md): one environment, one gradient
 # step per environment step, 3e6 steps, evaluation every 3e4 steps with 5 mean-action episodes.
-# The algorithm's own paper settings come from configs/protocol/paper_ant_<algo>.yaml (merged into algo):
+# The algorithm's own paper settings come from susacer_jax/configs/protocol/paper_ant_<algo>.yaml (merged into algo):
 # algo=susacer (default) takes the paper's best schedule for this env (its ablation table); algo=acer gives the
 # ACER row.
 defaults:

@@ -2,7 +2,7 @@
 # memory 1e6, learning start 1e4, one gradient step per environment step, reward scale 1 for Ant). The paper
 # is silent on step sizes, networks and the temperature: 3e-4 for actor, critics and temperature, MLPs 256-256 ReLU,
 # gamma 0.99 and automatic temperature tuning (target entropy -action_dim) are the common SAC defaults (Haarnoja et
-# al. 2018), not the paper's word. Merged into `algo` by experiment=paper_ant (configs/config.yaml).
+# al. 2018), not the paper's word. Merged into `algo` by experiment=paper_ant (susacer_jax/configs/config.yaml).
 tau: 0.005
 reward_scale: 1
 batch_size: 256

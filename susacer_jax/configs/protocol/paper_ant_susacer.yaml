@@ -1,5 +1,5 @@
 # SusACER on paper_ant: the paper's hyperparameters (docs/algorithm.md) and its best
-# schedule for this env (the ablation table). Merged into `algo` by experiment=paper_ant (configs/config.yaml).
+# schedule for this env (the ablation table). Merged into `algo` by experiment=paper_ant (susacer_jax/configs/config.yaml).
 e0: 4
 te: 30000
 n: 4

@@ -1,5 +1,5 @@
 # SusACER on paper_halfcheetah: the paper's hyperparameters (docs/algorithm.md) and its best
-# schedule for this env (the ablation table). Merged into `algo` by experiment=paper_halfcheetah (configs/config.yaml).
+# schedule for this env (the ablation table). Merged into `algo` by experiment=paper_halfcheetah (susacer_jax/configs/config.yaml).
 e0: 4
 te: 300000
 n: 4

@@ -1,5 +1,5 @@
 # SusACER on paper_walker2d: the paper's hyperparameters (docs/algorithm.md) and its best
-# schedule for this env (the ablation table). Merged into `algo` by experiment=paper_walker2d (configs/config.yaml).
+# schedule for this env (the ablation table). Merged into `algo` by experiment=paper_walker2d (susacer_jax/configs/config.yaml).
 e0: 2
 te: 100000
 n: 4

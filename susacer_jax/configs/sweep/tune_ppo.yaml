@@ -7,7 +7,7 @@
 #   python -m susacer_jax.report results/tuning/ant-ppo --out /tmp/tuning
 defaults:
   - default
-  - override /tuned@algo: null   # tuning starts from configs/algo/, so its stored runs reproduce
+  - override /tuned@algo: null   # tuning starts from susacer_jax/configs/algo/, so its stored runs reproduce
 
 checkpoint:
   keep: 1                 # a point's folder holds one checkpoint (for resuming an interrupted sweep)

@@ -12,7 +12,7 @@
 #       eval.interval=250000 algo.entropy_coef=0.01,0.02 hydra.sweep.dir=results/tuning/ant-ppo-entropy0.02
 defaults:
   - default
-  - override /tuned@algo: null   # tuning starts from configs/algo/, so its stored runs reproduce
+  - override /tuned@algo: null   # tuning starts from susacer_jax/configs/algo/, so its stored runs reproduce
   - override /hydra/launcher: vectorized
 
 checkpoint:

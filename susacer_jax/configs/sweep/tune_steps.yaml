@@ -13,7 +13,7 @@
 #   python -m susacer_jax.report results/tuning --out /tmp/tuning
 defaults:
   - default
-  - override /tuned@algo: null   # tuning starts from configs/algo/, so its stored runs reproduce
+  - override /tuned@algo: null   # tuning starts from susacer_jax/configs/algo/, so its stored runs reproduce
   - override /hydra/launcher: vectorized
 
 algo:
