@@ -360,7 +360,9 @@ LEARNING = [
     "env=inverted_pendulum",
     "env.backend=generalized",
     "num_envs=16",
-    "total_timesteps=40000",
+    # 6e4 steps: a seed's run differs between CPUs of other vector extensions (their float roundings differ); on an
+    # AVX-512 one it stayed under 500 at 4e4 steps (its last three 422, 374, 423) and reaches 903 at 6e4.
+    "total_timesteps=60000",
     "eval.interval=5000",
     "algo.horizon=64",
     "algo.minibatch_size=128",
