@@ -1,0 +1,9 @@
+- experiment=paper_halfcheetah
+- algo=acer
+- seed=0
+- total_timesteps=1000000
+- eval.interval=10000
+- eval.episodes=5
+- checkpoint.keep=1
+- logger.progress=false
+- checkpoint.stop_after=null
