@@ -107,3 +107,20 @@ def counting_traces(*evaluator_modules):
             build = module.make_evaluator
             patch.setattr(module, "make_evaluator", lambda *a, _build=build, **k: counted(_build(*a, **k), "evaluate"))
         yield counts
+
+
+@contextlib.contextmanager
+def small_tmpfs(mount_point, size: str):
+    """A real, small disk: a tmpfs of ``size`` (``96k``) mounted at ``mount_point`` while the block runs (needs root
+    to mount; the test is skipped where it cannot)."""
+    import subprocess
+
+    mount_point.mkdir(parents=True, exist_ok=True)
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(mount_point)],
+                             capture_output=True)
+    if mounted.returncode != 0:
+        pytest.skip("cannot mount a small tmpfs here (needs root): " + mounted.stderr.decode().strip())
+    try:
+        yield mount_point
+    finally:
+        subprocess.run(["umount", str(mount_point)], check=True)

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import TINY, compose_config
+from conftest import TINY, compose_config, small_tmpfs
 
 from susacer_jax.config import ConfigError
 from susacer_jax.run import checkpoint
@@ -218,14 +218,8 @@ def test_unwritable_run_folder_is_one_clear_error(tmp_path):
 
 
 def test_full_disk_is_one_clear_error(tmp_path):
-    # A real full disk: a 96 KiB tmpfs holds the run folder's files but not a checkpoint (needs root to mount).
-    mount_point = tmp_path / "small_disk"
-    mount_point.mkdir()
-    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=96k", "tmpfs", str(mount_point)],
-                             capture_output=True)
-    if mounted.returncode != 0:
-        pytest.skip("cannot mount a small tmpfs here (needs root): " + mounted.stderr.decode().strip())
-    try:
+    # A real full disk: a 96 KiB tmpfs holds the run folder's files but not a checkpoint.
+    with small_tmpfs(tmp_path / "small_disk", "96k") as mount_point:
         with pytest.raises(checkpoint.CheckpointError) as error:
             train_module.train(compose_config(*TINY), mount_point / "run", log=QUIET)
         message = str(error.value)  # python -m susacer_jax.train prints it as "error: <message>", exit code 2
@@ -233,8 +227,6 @@ def test_full_disk_is_one_clear_error(tmp_path):
         assert "\n" not in message
         assert not list((mount_point / "run" / "checkpoints").iterdir())  # nothing half-written is left
         assert [int(r["step"]) for r in _rows(mount_point / "run" / "evaluations.csv")] == [0, 400]
-    finally:
-        subprocess.run(["umount", str(mount_point)], check=True)
 
 
 def _read_scalars(folder: Path) -> dict[str, list[tuple[int, float]]]:

@@ -11,7 +11,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 import pytest
-from conftest import TINY, compose_config
+from conftest import TINY, compose_config, small_tmpfs
 
 from susacer_jax import files
 from susacer_jax.replay import ReplayState, Transition, init_replay
@@ -147,26 +147,18 @@ def test_the_command_line_leaves_no_run_folder_for_a_config_error(tmp_path):
 
 @pytest.fixture
 def full_disk(tmp_path):
-    """A real, full 128 KiB tmpfs (needs root to mount): yields (mount point, a function that fills it)."""
-    mount_point = tmp_path / "disk"
-    mount_point.mkdir()
-    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=128k", "tmpfs", str(mount_point)],
-                             capture_output=True)
-    if mounted.returncode != 0:
-        pytest.skip("cannot mount a small tmpfs here (needs root): " + mounted.stderr.decode().strip())
+    """A real 128 KiB tmpfs (``conftest.small_tmpfs``): yields (mount point, a function that fills it up)."""
+    with small_tmpfs(tmp_path / "disk", "128k") as mount_point:
 
-    def fill() -> None:
-        with open(mount_point / "filler", "ab", buffering=0) as f:
-            try:
-                while True:
-                    f.write(b"\0" * 4096)
-            except OSError as error:
-                assert error.errno == errno.ENOSPC
+        def fill() -> None:
+            with open(mount_point / "filler", "ab", buffering=0) as f:
+                try:
+                    while True:
+                        f.write(b"\0" * 4096)
+                except OSError as error:
+                    assert error.errno == errno.ENOSPC
 
-    try:
         yield mount_point, fill
-    finally:
-        subprocess.run(["umount", str(mount_point)], check=True)
 
 
 def test_a_csv_write_on_a_full_disk_names_the_file_and_keeps_the_old_one(full_disk):
