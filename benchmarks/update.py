@@ -49,10 +49,10 @@ import numpy as np
 from measure import interleaved_seconds, provenance, stopwatch, use_host_devices
 
 from envs import sharding
-from susacer_jax import replay as replay_lib
 from susacer_jax.algos.acer import AcerConfig, TrainState, make_acer, make_hyper
 from susacer_jax.algos.off_policy import split_by_env
-from susacer_jax.sustain import init_sustain_state
+from susacer_jax.core import replay as replay_lib
+from susacer_jax.core.sustain import init_sustain_state
 
 OBS_DIM, ACTION_DIM, HIDDEN, BATCH = 28, 8, (256, 256), 256
 NUM_ENVS = 64  # environment columns of the buffer (the trainer's num_envs)

@@ -131,7 +131,7 @@ def choice(cfg: Any, path: str, allowed: Collection[str], missing: str | None = 
 
 def plan_networks(cfg: Any) -> tuple[tuple[int, ...], str]:
     """(hidden_sizes, activation) from algo.hidden_sizes and algo.activation, checked."""
-    from susacer_jax.networks import ACTIVATIONS
+    from susacer_jax.core.networks import ACTIVATIONS
 
     hidden_sizes = tuple(value_at(cfg, "algo.hidden_sizes"))
     if not hidden_sizes or not all(isinstance(h, int) and h > 0 for h in hidden_sizes):

@@ -8,7 +8,7 @@ any folder above run folders (a Hydra multirun folder, ``outputs/``): folders ho
 are found recursively. Runs are grouped by (env, backend, algo, E0, T_E); the seeds of a group are its runs.
 Written to --out (default ``./report``): ``results.csv``, ``results.md``, one ``curves_<env>.png`` per env.
 
-Metrics are those of :mod:`susacer_jax.scores` (final result = last evaluation; AULC = average return over
+Metrics are those of :mod:`susacer_jax.analysis.scores` (final result = last evaluation; AULC = average return over
 training, trapezoid rule; mean ± population std over runs). The runs of a group are compared on one grid:
 the steps all of them evaluated, up to the shortest run's last step. ``--interval N`` first subsamples each
 run to an N-step grid the way the paper's ``visualise.py`` does (last evaluation of each (t − N, t], at t).
@@ -42,7 +42,7 @@ from typing import NamedTuple
 import numpy as np
 import yaml
 
-from susacer_jax import scores, seed_statistics
+from susacer_jax.analysis import scores, seed_statistics
 from susacer_jax.figures import figure, finish_axes, write_png
 from susacer_jax.files import csv_text, write_atomic
 from susacer_jax.paths import config_group

@@ -42,8 +42,8 @@ from omegaconf import DictConfig, OmegaConf
 import envs
 from susacer_jax.algos import swept_keys
 from susacer_jax.config import ConfigError
+from susacer_jax.core.replay import ReplayState, buffer_note
 from susacer_jax.files import csv_text, write_atomic
-from susacer_jax.replay import ReplayState, buffer_note
 from susacer_jax.run import loop
 from susacer_jax.run.evaluation import make_evaluator
 from susacer_jax.run.logger import format_duration

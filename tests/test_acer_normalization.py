@@ -9,9 +9,9 @@ import pytest
 from conftest import QUIET, TINY, compose_config
 from omegaconf import OmegaConf
 
-from susacer_jax import normalization
 from susacer_jax.algos import acer
 from susacer_jax.config import ConfigError
+from susacer_jax.core import normalization
 from susacer_jax.run import checkpoint
 from susacer_jax.run import loop as train_module
 from susacer_jax.run.plan import build_agent, make_env, plan_run

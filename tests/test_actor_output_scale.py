@@ -9,7 +9,7 @@ from conftest import TINY, compose_config
 from omegaconf import OmegaConf
 
 from susacer_jax.config import ConfigError
-from susacer_jax.networks import Scaled, normc_init
+from susacer_jax.core.networks import Scaled, normc_init
 from susacer_jax.run.plan import build_agent, make_env, plan_run
 
 

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from susacer_jax.algos.acer import Schedule, acer_gradients, make_hyper
-from susacer_jax.replay import Trajectories, Transition
+from susacer_jax.core.replay import Trajectories, Transition
 
 B, N, OBS_DIM = 3, 3, 2
 

@@ -1,4 +1,4 @@
-"""Unit tests of susacer_jax.losses and susacer_jax.distributions (docs/algorithm.md,
+"""Unit tests of susacer_jax.core.losses and susacer_jax.core.distributions (docs/algorithm.md,
 "Importance weights" and "The update").
 
 Every expected number is worked out by hand (arithmetic in the comments) or by a plain numpy loop written from the
@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from susacer_jax import losses
-from susacer_jax.distributions import gaussian_log_prob
+from susacer_jax.core import losses
+from susacer_jax.core.distributions import gaussian_log_prob
 
 # ---------------------------------------------------------------------------------------------------------------
 # log_importance_ratios

@@ -14,10 +14,10 @@ import pytest
 from conftest import compose_config
 
 import envs
-from susacer_jax import losses, normalization
 from susacer_jax.algos import ppo
 from susacer_jax.config import ConfigError
-from susacer_jax.distributions import gaussian_entropy
+from susacer_jax.core import losses, normalization
+from susacer_jax.core.distributions import gaussian_entropy
 from susacer_jax.run.loop import train
 from susacer_jax.run.plan import plan_run
 
@@ -238,7 +238,7 @@ def _constant_kl_batch(agent, state, kl_per_sample):
     obs = jax.random.normal(jax.random.PRNGKey(3), (size, agent.env.obs_size))
     action = jax.random.normal(jax.random.PRNGKey(4), (size, agent.env.action_size))
     mean = agent.mean_action(state.actor_params, obs)
-    from susacer_jax.distributions import gaussian_log_prob
+    from susacer_jax.core.distributions import gaussian_log_prob
 
     log_prob = gaussian_log_prob(action, mean, jnp.exp(state.actor_params.log_std)) - c
     zeros = jnp.zeros((size,))

@@ -14,7 +14,7 @@ import pytest
 from conftest import TINY, compose_config, small_tmpfs
 
 from susacer_jax import files
-from susacer_jax.replay import ReplayState, Transition, init_replay
+from susacer_jax.core.replay import ReplayState, Transition, init_replay
 from susacer_jax.run import checkpoint
 from susacer_jax.run.logger import EventFile
 from susacer_jax.run.loop import train

@@ -1,4 +1,4 @@
-"""The replay ring buffer (susacer_jax/replay.py): writes, wrap-around, episode cuts and agent-step sampling.
+"""The replay ring buffer (susacer_jax/core/replay.py): writes, wrap-around, episode cuts and agent-step sampling.
 
 Rows are tagged with their global write index g (obs[..., 0] = g, reward = g + 100 env), so every expected content
 is known by hand: after G writes into capacity C, physical row r holds the largest g < G with g % C == r.
@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from susacer_jax import replay
+from susacer_jax.core import replay
 
 
 def _step(g, num_envs, new=None, terminated=None, truncated=None):

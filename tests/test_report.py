@@ -298,7 +298,7 @@ def test_a_cut_or_damaged_row_stops_the_report_naming_file_and_line(tmp_path, ca
 def test_iqm_by_hand_and_bootstrap_intervals_as_scipy_computes_them():
     from scipy import stats as scipy_stats
 
-    from susacer_jax import seed_statistics as statistics
+    from susacer_jax.analysis import seed_statistics as statistics
 
     # Sorted: 1 2 3 4 5 6 10 100; a quarter (2 values) cut from each end leaves 3 4 5 6, whose mean is 4.5.
     assert statistics.iqm(np.array([10.0, 1, 2, 3, 100, 4, 5, 6])) == 4.5
@@ -316,7 +316,7 @@ def test_iqm_by_hand_and_bootstrap_intervals_as_scipy_computes_them():
 
 
 def test_probability_of_improvement_by_hand():
-    from susacer_jax import seed_statistics as statistics
+    from susacer_jax.analysis import seed_statistics as statistics
 
     # Pairs (x, y): (3,1) win, (3,4) loss, (4,1) win, (4,4) tie: (2 + 0.5) / 4.
     assert statistics.probability_of_improvement(np.array([3.0, 4]), np.array([1.0, 4])) == 0.625

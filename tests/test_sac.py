@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 from conftest import TINY, compose_config
 
-from susacer_jax import algos, replay, sac_losses
+from susacer_jax import algos
 from susacer_jax.algos import sac
 from susacer_jax.config import ConfigError
-from susacer_jax.distributions import tanh_gaussian_sample
+from susacer_jax.core import replay, sac_losses
+from susacer_jax.core.distributions import tanh_gaussian_sample
 from susacer_jax.run.plan import plan_run
 
 # A fixed batch of B = 4 transitions: twin Q values at (s', a'), log-densities, flags.

@@ -1,11 +1,11 @@
-"""Unit tests of susacer_jax.scores against numbers worked out by hand."""
+"""Unit tests of susacer_jax.analysis.scores against numbers worked out by hand."""
 
 import math
 
 import numpy as np
 import pytest
 
-from susacer_jax import scores
+from susacer_jax.analysis import scores
 
 
 def test_paper_grid_has_101_points():

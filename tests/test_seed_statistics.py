@@ -1,11 +1,11 @@
-"""Welch's one-sided test, its power and the gap a number of seeds can detect (susacer_jax/seed_statistics.py), against
+"""Welch's one-sided test, its power and the gap a number of seeds can detect (analysis/seed_statistics.py), against
 scipy's test on simulated runs and against the power figures published with the HalfCheetah comparison."""
 
 import numpy as np
 import pytest
 from scipy import stats
 
-from susacer_jax import seed_statistics
+from susacer_jax.analysis import seed_statistics
 
 
 def test_welch_p_is_scipys_one_sided_welch_test_and_nan_without_spread():

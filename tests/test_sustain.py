@@ -1,4 +1,4 @@
-"""The sustain process (susacer_jax/sustain.py) and its use in Acer.collect_step (docs/algorithm.md,
+"""The sustain process (susacer_jax/core/sustain.py) and its use in Acer.collect_step (docs/algorithm.md,
 "The schedule", "Acting").
 
 Schedule values are worked out by hand. The statistical tests simulate the process with fixed seeds and compare
@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from envs import EnvState, StepResult, VecEnv
-from susacer_jax import sustain
 from susacer_jax.algos.acer import AcerConfig, make_acer, make_hyper
+from susacer_jax.core import sustain
 
 # ---------------------------------------------------------------------------------------------------------------
 # schedule

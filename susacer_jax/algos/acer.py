@@ -21,12 +21,12 @@ import jax.numpy as jnp
 import optax
 
 from envs import EnvState, VecEnv
-from susacer_jax import losses, normalization, replay, sustain
 from susacer_jax.algos import off_policy
 from susacer_jax.algos.common import linear_decay, swept_arrays
 from susacer_jax.config import flag, number, plan_lr_decay, plan_networks, plan_replay, plan_schedule, value_at
-from susacer_jax.distributions import gaussian_log_prob
-from susacer_jax.networks import MLP, Critic, Scaled, normc_init
+from susacer_jax.core import losses, normalization, replay, sustain
+from susacer_jax.core.distributions import gaussian_log_prob
+from susacer_jax.core.networks import MLP, Critic, Scaled, normc_init
 
 
 @dataclasses.dataclass(frozen=True)

@@ -12,8 +12,8 @@ import jax
 import jax.numpy as jnp
 
 from envs import VecEnv, sharding
-from susacer_jax import replay, sustain
 from susacer_jax.algos.common import adam_step, all_finite, track_episodes  # noqa: F401  (used as off_policy.*)
+from susacer_jax.core import replay, sustain
 
 # policy(inputs, obs [n, obs_dim], noise [n, action_dim]) -> (candidate [n, action_dim], log_prob(action) -> [n]):
 # a draw from the behaviour policy made from standard-normal noise, and the behaviour log-density of whichever

@@ -48,11 +48,11 @@ import optax
 from flax.linen.initializers import orthogonal
 
 from envs import EnvState, VecEnv, sharding
-from susacer_jax import losses, normalization
 from susacer_jax.algos.common import adam_step, all_finite, linear_decay, swept_arrays, track_episodes
 from susacer_jax.config import ConfigError, choice, flag, number, plan_lr_decay, plan_networks, value_at
-from susacer_jax.distributions import gaussian_entropy, gaussian_log_prob
-from susacer_jax.networks import MLP, Critic
+from susacer_jax.core import losses, normalization
+from susacer_jax.core.distributions import gaussian_entropy, gaussian_log_prob
+from susacer_jax.core.networks import MLP, Critic
 
 
 @dataclasses.dataclass(frozen=True)

@@ -19,12 +19,12 @@ import jax.numpy as jnp
 import optax
 
 from envs import EnvState, VecEnv
-from susacer_jax import replay, sac_losses, sustain
 from susacer_jax.algos import off_policy
 from susacer_jax.algos.common import swept_arrays
 from susacer_jax.config import number, plan_networks, plan_replay, plan_schedule, value_at
-from susacer_jax.distributions import tanh_gaussian, tanh_gaussian_sample
-from susacer_jax.networks import GaussianActor, TwinQ
+from susacer_jax.core import replay, sac_losses, sustain
+from susacer_jax.core.distributions import tanh_gaussian, tanh_gaussian_sample
+from susacer_jax.core.networks import GaussianActor, TwinQ
 
 
 @dataclasses.dataclass(frozen=True)

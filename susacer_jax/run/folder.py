@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from susacer_jax import scores
+from susacer_jax.analysis import scores
 from susacer_jax.files import csv_text, write_atomic
 
 # No wall-clock column: two runs with the same seed write identical files (wall time goes to metrics.csv).

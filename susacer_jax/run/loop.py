@@ -18,7 +18,7 @@ import numpy as np
 from omegaconf import DictConfig
 
 import envs
-from susacer_jax.replay import buffer_note
+from susacer_jax.core.replay import buffer_note
 from susacer_jax.run import checkpoint
 from susacer_jax.run.evaluation import make_evaluator
 from susacer_jax.run.folder import RunFolder, resolved_config

@@ -16,9 +16,10 @@ from typing import Any
 import jax
 
 import envs
-from susacer_jax import replay, time_scale
+from susacer_jax import time_scale
 from susacer_jax.algos import lookup
 from susacer_jax.config import ConfigError, number, value_at
+from susacer_jax.core import replay
 
 
 @dataclasses.dataclass(frozen=True)
