@@ -21,548 +21,52 @@ grid per env beside the paper's ``ablation`` rows. Written: ``ablation.csv`` (on
 ``ablation.md`` (per env an E0 × T_E grid of final result and one of AULC, ours and the paper's) and one
 ``ablation_<env>.png`` per env (heat map of the final result, cells annotated with mean ± std and the paper's).
 Runs of algorithms without a schedule (acer, sac, ppo) are left out of an ablation, with a warning.
+
+Reading run folders is ``susacer_jax.run.records``; grouping runs, the paper's numbers and every number of a group
+(the rows of each table) are ``susacer_jax.analysis.groups``. This module lays those rows out: the markdown
+tables, the figures, the files and the results page, and the command line.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
-import dataclasses
 import functools
-import json
-import math
 import re
 import sys
-from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
-from importlib import resources
+from collections.abc import Sequence
 from pathlib import Path
-from typing import NamedTuple
 
 import numpy as np
-import yaml
 
 from susacer_jax.analysis import scores, seed_statistics
+from susacer_jax.analysis.groups import (
+    ABLATION_COLUMNS,
+    IMPROVEMENT_COLUMNS,
+    TABLE_COLUMNS,
+    GroupStats,
+    ReportError,
+    ablation_table,
+    by_setting,
+    group_runs,
+    group_stats,
+    improvements,
+    reached,
+    table_row,
+    time_scale_rows,
+)
 from susacer_jax.figures import figure, finish_axes, write_png
 from susacer_jax.files import csv_text, write_atomic
-from susacer_jax.paths import config_group
-from susacer_jax.time_scale import env_steps_per_budget_step, time_scale_of
-
-EVALUATIONS = "evaluations.csv"
-RETURN = "return_mean"
-REQUIRED_COLUMNS = ("step", RETURN)
-ENV_COLUMN_PREFIX = "env_"  # the env's own parts of its steps (run/folder.py)
-PAPER_BACKEND = "pybullet"
-PYBULLET_IDS = {
-    "ant": "AntBulletEnv-v0",
-    "halfcheetah": "HalfCheetahBulletEnv-v0",
-    "hopper": "HopperBulletEnv-v0",
-    "walker2d": "Walker2DBulletEnv-v0",
-}
-ALGO_ORDER = ("susacer", "acer", "sussac", "sac", "ppo")
-TABLE_COLUMNS = (
-    "env",
-    "backend",
-    "algo",
-    "e0",
-    "te",
-    "time_scale",
-    "setting",
-    "runs",
-    "steps",
-    "final_mean",
-    "final_std",
-    "aulc_mean",
-    "aulc_std",
-    "final_iqm",
-    "final_iqm_low",
-    "final_iqm_high",
-    "aulc_iqm",
-    "aulc_iqm_low",
-    "aulc_iqm_high",
-    "seeds",
-    "paper_steps",
-    "paper_final_mean",
-    "paper_final_std",
-    "paper_aulc_mean",
-    "paper_aulc_std",
-    "note",
+from susacer_jax.run.records import (
+    ENV_COLUMN_PREFIX,
+    RETURN,
+    NoEvaluationsError,
+    Run,
+    campaign_budgets,
+    find_runs,
+    load_run,
 )
 
-
-class ReportError(ValueError):
-    """Bad input to the report (missing files, columns, keys); the message is one line naming the culprit."""
-
-
-class NoEvaluationsError(ReportError):
-    """An evaluations.csv with a header but no rows yet (a run that just started): skipped with a warning."""
-
-
-# --- loading runs
-
-
-def _number(value):
-    """Config number as int when whole, float otherwise; None stays None (YAML reads ``3e5`` as a string)."""
-    if value is None or isinstance(value, bool):
-        return value
-    try:
-        as_float = float(value)
-    except (TypeError, ValueError):
-        return value
-    return int(as_float) if as_float.is_integer() else as_float
-
-
-def _get(config: dict, dotted: str, default=None):
-    """``config["a"]["b"]`` for ``"a.b"``; ``default`` if any level is missing."""
-    node = config
-    for part in dotted.split("."):
-        if not isinstance(node, dict) or part not in node:
-            return default
-        node = node[part]
-    return node
-
-
-@dataclass(frozen=True, eq=False)
-class Run:
-    """One training run read from its folder. ``steps`` [T] int64 steps of the env's own control step (env steps
-    over ``env.time_scale``: simulated time, one clock for runs at every time scale), ``returns`` [T] float64."""
-
-    path: Path
-    config: dict
-    steps: np.ndarray
-    returns: np.ndarray
-    finished: bool
-    summary: dict | None = field(default=None, repr=False)
-    dt: float | None = None  # simulated seconds per step of ``steps`` (the env's own control step), if recorded
-    # evaluations.csv's env_<name> columns (the env's own parts of its steps, per-step means), [T] each; NaN
-    # where a row lacks one (rows written before the column existed)
-    columns: dict = field(default_factory=dict, repr=False)
-    measure: str = RETURN  # what ``returns`` holds: the return, or the env_<name> column ``measuring`` chose
-
-    def measuring(self, column: str) -> Run:
-        """This run with ``returns`` replaced by one of its env_<name> columns (``--y``), every row of it."""
-        if column == RETURN:
-            return self
-        if column not in self.columns:
-            have = ", ".join(self.columns) or "none"
-            raise ReportError(f"{self.path / EVALUATIONS}: no column '{column}' (its env_ columns: {have})")
-        values = self.columns[column]
-        if np.isnan(values).any():
-            raise ReportError(f"{self.path / EVALUATIONS}: column '{column}' is empty in some rows")
-        return dataclasses.replace(self, returns=values, measure=column)
-
-    @property
-    def env(self) -> str:
-        return str(_get(self.config, "env.name"))
-
-    @property
-    def backend(self) -> str:
-        return str(_get(self.config, "env.backend", "unknown"))
-
-    @property
-    def algo(self) -> str:
-        return str(_get(self.config, "algo.name"))
-
-    @property
-    def e0(self):
-        return _number(_get(self.config, "algo.e0")) if self.algo.startswith("sus") else None
-
-    @property
-    def te(self):
-        return _number(_get(self.config, "algo.te")) if self.algo.startswith("sus") else None
-
-    @property
-    def seed(self):
-        return _get(self.config, "seed")
-
-    @property
-    def time_scale(self) -> int:
-        return time_scale_of(self.config)
-
-    @property
-    def total_timesteps(self) -> int | None:
-        """The run's budget on the clock of ``steps`` (keep_in_seconds.budget=false budgets count env steps)."""
-        total = _number(_get(self.config, "total_timesteps"))
-        if total is None or self.time_scale == 1:
-            return total
-        # steps count the env's own control steps, k env steps each; a budget counts env_steps_per_budget_step
-        return round(total * env_steps_per_budget_step(self.config) / self.time_scale)
-
-
-def _read_config(folder: Path) -> dict:
-    for candidate in (folder / "config.yaml", folder / ".hydra" / "config.yaml"):
-        if candidate.is_file():
-            try:
-                config = yaml.safe_load(candidate.read_text()) or {}
-            except yaml.YAMLError as error:
-                raise ReportError(f"{candidate}: not valid YAML ({' '.join(str(error).split())})") from None
-            if not isinstance(config, dict):
-                raise ReportError(f"{candidate}: expected a mapping at the top level")
-            for key in ("env.name", "algo.name"):
-                if _get(config, key) is None:
-                    raise ReportError(f"{candidate}: missing key '{key}'")
-            return config
-    raise ReportError(f"{folder}: no config.yaml next to {EVALUATIONS}")
-
-
-def _read_evaluations(path: Path) -> tuple[np.ndarray, np.ndarray, float | None, dict[str, np.ndarray]]:
-    """(steps, return_mean, simulated seconds per env step, {env_<name>: values}) of an evaluations.csv; the
-    seconds are None where the file has no ``seconds`` column (run folders written before it existed) or no
-    evaluation after step 0.
-
-    A resumed run that evaluated a step again (its rows go back in steps): the later rows win.
-    """
-    seconds_per_step = None
-    with open(path, newline="") as f:
-        reader = csv.DictReader(f)
-        header = reader.fieldnames or []
-        for column in REQUIRED_COLUMNS:
-            if column not in header:
-                raise ReportError(
-                    f"{path}: missing column '{column}' (header: {','.join(header) or 'empty'})"
-                )
-        rows: list[tuple[int, float, dict]] = []
-        names = [column for column in header if column.startswith(ENV_COLUMN_PREFIX)]
-        for line, row in enumerate(reader, start=2):
-            _check_row(path, line, header, row)
-            try:
-                step, value = float(row["step"]), float(row["return_mean"])
-            except (TypeError, ValueError):
-                raise ReportError(f"{path}:{line}: step/return_mean not numbers: {row}") from None
-            if not step.is_integer() or step < 0:
-                raise ReportError(f"{path}:{line}: step must be a whole number >= 0, got {row['step']}")
-            while rows and rows[-1][0] >= step:
-                rows.pop()
-            rows.append((int(step), value, {name: _float_or_nan(row.get(name)) for name in names}))
-            if step > 0 and row.get("seconds") not in (None, ""):
-                seconds_per_step = float(row["seconds"]) / step
-    if not rows:
-        raise NoEvaluationsError(f"{path}: no evaluations yet")
-    steps, returns, extra = zip(*rows, strict=True)
-    columns = {name: np.array([e[name] for e in extra], dtype=np.float64) for name in names}
-    return np.asarray(steps, dtype=np.int64), np.asarray(returns, dtype=np.float64), seconds_per_step, columns
-
-
-def _check_row(path: Path, line: int, header: list[str], row: dict) -> None:
-    """A row of evaluations.csv must have one field per column, each a number or empty (a column the run did not
-    have yet). A cut row (``3008,24.064,1``) would otherwise be read as a wrong return: the report stops at it."""
-    fields = sum(v is not None for k, v in row.items() if k is not None) + len(row.get(None) or [])
-    if fields != len(header):
-        raise ReportError(f"{path}:{line}: {fields} fields, the header has {len(header)} (a cut or damaged row)")
-    for column in header:
-        text = row[column]
-        if text != "":
-            try:
-                float(text)
-            except ValueError:
-                raise ReportError(f"{path}:{line}: {column}={text!r} is not a number") from None
-
-
-def _float_or_nan(text: str | None) -> float:
-    try:
-        return float(text)
-    except (TypeError, ValueError):
-        return math.nan
-
-
-def load_run(path) -> Run:
-    """Read a run folder (or its evaluations.csv). Finished = has summary.json and reached total_timesteps."""
-    folder = Path(path)
-    if folder.name == EVALUATIONS:
-        folder = folder.parent
-    config = _read_config(folder)
-    steps, returns, seconds_per_step, columns = _read_evaluations(folder / EVALUATIONS)
-    try:
-        k = time_scale_of(config)
-        env_steps_per_budget_step(config)  # checks keep_in_seconds
-    except ValueError as error:
-        raise ReportError(f"{folder}: {error}") from None
-    if k > 1:  # counted at the env's own control step, the clock budgets and intervals use (time_scale.py)
-        steps = np.rint(steps / k).astype(np.int64)
-    dt = None if seconds_per_step is None else seconds_per_step * k
-    summary_path = folder / "summary.json"
-    try:
-        summary = json.loads(summary_path.read_text()) if summary_path.is_file() else None
-    except json.JSONDecodeError as error:
-        raise ReportError(f"{summary_path}: not valid JSON ({error})") from None
-    total = _number(_get(config, "total_timesteps"))
-    if total is not None and not isinstance(total, int | float):
-        raise ReportError(f"{folder}: total_timesteps is not a number: {total!r}")
-    run = Run(path=folder, config=config, steps=steps, returns=returns, finished=False, summary=summary, dt=dt,
-              columns=columns)
-    budget = run.total_timesteps
-    return dataclasses.replace(run, finished=summary is not None and (budget is None or steps[-1] >= budget))
-
-
-def find_runs(paths: Iterable) -> list[Path]:
-    """Run folders (folders with an evaluations.csv) at or below each path, sorted, without duplicates."""
-    found: set[Path] = set()
-    for path in map(Path, paths):
-        if not path.exists():
-            raise ReportError(f"{path}: no such file or folder")
-        if path.is_file():
-            if path.name == EVALUATIONS:
-                found.add(path.parent.resolve())
-            continue
-        found.update(csv_path.parent.resolve() for csv_path in path.rglob(EVALUATIONS))
-    return sorted(found)
-
-
-# --- grouping
-
-
-class GroupKey(NamedTuple):
-    env: str
-    backend: str
-    algo: str
-    e0: int | float | None  # as configured (at env.time_scale = k the run held k times as many env steps)
-    te: int | float | None
-    time_scale: int = 1
-    # the settings that tell this group from other runs of its env and algorithm ("algo.normalize_obs=true
-    # num_envs=64"): a sweep's points; "" where they all ran alike
-    setting: str = ""
-
-
-def _key_order(key: GroupKey):
-    algo_rank = ALGO_ORDER.index(key.algo) if key.algo in ALGO_ORDER else len(ALGO_ORDER)
-    unset = -math.inf
-    e0 = key.e0 if isinstance(key.e0, int | float) else unset
-    te = key.te if isinstance(key.te, int | float) else unset
-    return (key.env, key.backend, algo_rank, key.algo, e0, te, key.time_scale, key.setting)
-
-
-# Settings a run's group is also told apart by where they differ among runs of one env and algorithm (a sweep):
-# num_envs and every algo.* field but those the key names already. The seed, the budget and the logging never do.
-SETTING_KEYS = ("num_envs",)
-SETTING_ALGO_EXCLUDED = ("name", "e0", "te")
-
-
-ALGO_CONFIG_DIR = config_group("algo")
-
-
-@functools.cache
-def algo_defaults(name: str) -> dict:
-    """The package's ``configs/algo/<name>.yaml`` with the files its defaults list names merged under it ({} for no
-    such file)."""
-    path = ALGO_CONFIG_DIR / f"{name}.yaml"
-    if not path.is_file():
-        return {}
-    node = yaml.safe_load(path.read_text()) or {}
-    merged: dict = {}
-    for entry in node.pop("defaults", None) or []:
-        if isinstance(entry, str) and entry != "_self_":
-            merged |= algo_defaults(entry)
-    return merged | node
-
-
-def _settings_of(run: Run) -> dict[str, str]:
-    """The run's setting keys as they would be written on the command line (true, [256, 256], 0.25). An algo.*
-    key that the run's config lacks takes today's default: a run folder from before an option existed ran as the
-    option's default does (every option is added that way), so it groups with the runs at that default."""
-    algo = {**algo_defaults(str(run.algo)), **(run.config.get("algo") or {})}
-    found = {f"algo.{k}": v for k, v in algo.items() if k not in SETTING_ALGO_EXCLUDED}
-    found |= {k: run.config[k] for k in SETTING_KEYS if k in run.config}
-    return {k: json.dumps(v) if isinstance(v, bool | list | type(None)) else str(v) for k, v in found.items()}
-
-
-def _varying_settings(runs: Sequence[Run]) -> list[str]:
-    """The setting keys that every run has and not all with one value (a key outside today's algo defaults that
-    only some run folders have is left out rather than splitting runs that may have run alike)."""
-    settings = [_settings_of(run) for run in runs]
-    common = set.intersection(*(set(s) for s in settings))
-    return sorted(k for k in common if len({s[k] for s in settings}) > 1)
-
-
-def group_runs(runs: Iterable[Run]) -> dict[GroupKey, list[Run]]:
-    """Runs grouped by (env, backend, algo, E0, T_E, time scale, setting), in table order (algos in the paper's
-    order); the setting names the values of the SETTING_KEYS and algo.* fields that differ among the runs of one
-    env, backend and algorithm."""
-    runs = list(runs)
-    by_algo: dict[tuple, list[Run]] = {}
-    for run in runs:
-        by_algo.setdefault((run.env, run.backend, run.algo), []).append(run)
-    varying = {key: _varying_settings(members) for key, members in by_algo.items()}
-    groups: dict[GroupKey, list[Run]] = {}
-    for run in runs:
-        settings = _settings_of(run)
-        setting = " ".join(f"{k}={settings[k]}" for k in varying[(run.env, run.backend, run.algo)])
-        key = GroupKey(run.env, run.backend, run.algo, run.e0, run.te, run.time_scale, setting)
-        groups.setdefault(key, []).append(run)
-    return {key: groups[key] for key in sorted(groups, key=_key_order)}
-
-
-# --- paper numbers
-
-
-@functools.cache
-def load_reference(name: str = "paper_results.csv") -> tuple[dict, ...]:
-    """Rows of a shipped reference table (``susacer_jax/reference/<name>``; ``#`` lines are comments)."""
-    text = (resources.files("susacer_jax") / "reference" / name).read_text()
-    lines = [line for line in text.splitlines() if line.strip() and not line.startswith("#")]
-    return tuple(csv.DictReader(lines))
-
-
-class PaperResult(NamedTuple):
-    final_mean: float
-    final_std: float
-    aulc_mean: float
-    aulc_std: float
-
-
-def paper_result(key: GroupKey) -> tuple[PaperResult | None, str | None]:
-    """The paper's numbers for a group, and a note when there are none for a SusACER setting.
-
-    acer/sac/ppo: the ``results`` row of the env. susacer: the ``results`` row if (E0, T_E) are the paper's
-    best for the env, else the ``ablation`` row with the same (E0, T_E), else none.
-    """
-    env_id = PYBULLET_IDS.get(key.env, key.env)
-    rows = [r for r in load_reference() if r["algo"] == key.algo and r["env"] == env_id]
-
-    def same_setting(row):
-        return _number(row["E0"]) == key.e0 and _number(row["T_E"]) == key.te
-
-    if key.algo == "susacer":
-        rows = [r for r in rows if same_setting(r)]
-    chosen = [r for r in rows if r["table"] == "results"] or [r for r in rows if r["table"] == "ablation"]
-    if not chosen:
-        missing = key.algo == "susacer" and env_id in PYBULLET_IDS.values()
-        return None, (f"no paper run with E0={key.e0}, T_E={key.te}" if missing else None)
-    row = chosen[0]
-    values = (row["result_mean"], row["result_std"], row["aulc_mean"], row["aulc_std"])
-    return PaperResult(*map(float, values)), None
-
-
-# --- statistics
-
-
-@dataclass(frozen=True, eq=False)
-class GroupStats:
-    """A group's numbers, shared by table and plots: ``values`` [R, T] on the common grid ``steps`` [T]."""
-
-    key: GroupKey
-    runs: tuple[Run, ...]
-    steps: np.ndarray
-    values: np.ndarray
-    finals: np.ndarray
-    aulcs: np.ndarray
-    paper: PaperResult | None
-    notes: tuple[str, ...]
-
-    @property
-    def label(self) -> str:
-        scale = f" k={self.key.time_scale}" if self.key.time_scale > 1 else ""
-        scale += f" {self.key.setting}" if self.key.setting else ""
-        if self.key.e0 is None and self.key.te is None:
-            return self.key.algo + scale
-        return f"{self.key.algo} E0={self.key.e0} T_E={self.key.te}{scale}"
-
-
-def _coarser_than(run: Run, interval: int | None) -> bool:
-    """Whether a run evaluated less often than ``interval`` somewhere (subsampling would move its steps)."""
-    return bool(interval) and run.steps.size > 1 and int(np.diff(run.steps).max()) > interval
-
-
-def _curve_of(run: Run, interval: int | None) -> tuple[np.ndarray, np.ndarray]:
-    """The run's curve, subsampled to the ``interval`` grid if given (and the run evaluated as often)."""
-    if not interval or _coarser_than(run, interval):
-        return run.steps, run.returns
-    return scores.to_paper_grid(run.steps, run.returns, interval)
-
-
-def _run_name(run: Run) -> str:
-    return f"seed {run.seed}" if run.seed is not None else run.path.name
-
-
-def reached(run: Run, budget: int | None) -> bool:
-    """Whether a run has evaluated at ``budget`` env steps or later (always, without a budget)."""
-    return budget is None or int(run.steps[-1]) >= budget
-
-
-def _cut(curve: tuple[np.ndarray, np.ndarray], budget: int | None) -> tuple[np.ndarray, np.ndarray]:
-    steps, returns = curve
-    if budget is None:
-        return steps, returns
-    keep = steps <= budget
-    return steps[keep], returns[keep]
-
-
-def group_stats(key: GroupKey, runs: Sequence[Run], interval: int | None = None,
-                budget: int | None = None) -> GroupStats:
-    """Align a group's runs on their common grid and compute per-run final result and AULC, plus notes.
-
-    With ``budget``, every run's curve ends at that step: a run extended past it counts as the run it was there
-    (its first evaluations are those of the shorter run), and runs that have not reached it are left to the caller
-    (``reached``)."""
-    curves = [_cut(_curve_of(run, interval), budget) for run in runs]
-    try:
-        steps, values = scores.align_runs(*zip(*curves, strict=True))
-    except ValueError as error:
-        raise ReportError(f"{key.env}/{key.algo}: {error} ({', '.join(str(r.path) for r in runs)})") from None
-    notes = []
-    for run in runs:
-        if not run.finished and budget is None:
-            of = f" of {run.total_timesteps}" if run.total_timesteps is not None else " (no summary.json)"
-            notes.append(f"{_run_name(run)} cut short at {run.steps[-1]}{of}")
-    coarse = [_run_name(run) for run in runs if _coarser_than(run, interval)]
-    if coarse:
-        notes.append(f"not subsampled to {interval} steps (evaluated less often): {', '.join(coarse)}")
-    if len({int(s[-1]) for s, _ in curves}) > 1:
-        notes.append(f"all runs compared at step {steps[-1]} (the shortest run's last step)")
-    if any(len(s[s <= steps[-1]]) != len(steps) for s, _ in curves):
-        notes.append(f"on the {len(steps)} evaluation steps common to all runs")
-    # The paper's numbers stand beside runs of the paper's own envs only (PyBullet), and always with their budget.
-    paper_setting = key.backend == PAPER_BACKEND and key.time_scale == 1  # the paper ran the envs' own step only
-    paper, paper_note = paper_result(key) if paper_setting else (None, None)
-    if paper_note:
-        notes.append(paper_note)
-    if paper is not None and steps[-1] != scores.PAPER_TOTAL_TIMESTEPS and budget is None:
-        # (a table per budget says the paper's budget once, above the paper's table)
-        notes.append(f"paper numbers are at {scores.PAPER_TOTAL_TIMESTEPS} steps")
-    finals = np.array([scores.final_result(steps, v) for v in values])
-    aulcs = np.array([scores.aulc(steps, v) for v in values])
-    return GroupStats(key, tuple(runs), steps, values, finals, aulcs, paper, tuple(notes))
-
-
-def summary_table(groups: dict[GroupKey, Sequence[Run]], interval: int | None = None) -> list[dict]:
-    """One row per group with :data:`TABLE_COLUMNS` (numbers as floats/ints; missing values None)."""
-    return [_table_row(group_stats(key, runs, interval)) for key, runs in groups.items()]
-
-
-def _nan_to_none(value: float) -> float | None:
-    return None if value is None or math.isnan(value) else float(value)
-
-
-def _table_row(stats: GroupStats) -> dict:
-    final_mean, final_std = scores.mean_std_over_runs(stats.finals)
-    aulc_mean, aulc_std = scores.mean_std_over_runs(stats.aulcs)
-    final_low, final_high = seed_statistics.iqm_interval(stats.finals)
-    aulc_low, aulc_high = seed_statistics.iqm_interval(stats.aulcs)
-    paper = stats.paper or PaperResult(None, None, None, None)
-    return {
-        **stats.key._asdict(),
-        "runs": len(stats.runs),
-        "steps": int(stats.steps[-1]),
-        "final_mean": float(final_mean),
-        "final_std": float(final_std),
-        "aulc_mean": float(aulc_mean),
-        "aulc_std": float(aulc_std),
-        "final_iqm": float(seed_statistics.iqm(stats.finals)),
-        "final_iqm_low": _nan_to_none(final_low),
-        "final_iqm_high": _nan_to_none(final_high),
-        "aulc_iqm": float(seed_statistics.iqm(stats.aulcs)),
-        "aulc_iqm_low": _nan_to_none(aulc_low),
-        "aulc_iqm_high": _nan_to_none(aulc_high),
-        "seeds": " ".join(str(run.seed) for run in stats.runs),
-        "paper_steps": scores.PAPER_TOTAL_TIMESTEPS if stats.paper is not None else None,
-        "paper_final_mean": paper.final_mean,
-        "paper_final_std": paper.final_std,
-        "paper_aulc_mean": paper.aulc_mean,
-        "paper_aulc_std": paper.aulc_std,
-        "note": "; ".join(stats.notes),
-    }
-
-
-# --- writing
+# --- tables and curves
 
 
 def _pm(mean, std) -> str:
@@ -687,7 +191,7 @@ def write_report(runs: Sequence[Run], out_dir, interval: int | None = None, x: s
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     stats = [group_stats(key, group, interval) for key, group in group_runs(runs).items()]
-    rows = [_table_row(s) for s in stats]
+    rows = [table_row(s) for s in stats]
     written = {
         "results.csv": write_atomic(out / "results.csv", csv_text(TABLE_COLUMNS, rows)),
         "results.md": write_atomic(out / "results.md", _markdown(rows, interval)),
@@ -715,44 +219,7 @@ def write_curves(runs: Sequence[Run], column: str, out_dir, interval: int | None
     return written
 
 
-# --- budgets: campaigns and the results page
-
-IMPROVEMENT_COLUMNS = ("env", "backend", "time_scale", "setting", "budget", "algo", "baseline", "runs", "baseline_runs",
-                       "final_poi", "final_poi_low", "final_poi_high", "aulc_poi", "aulc_poi_low", "aulc_poi_high")
-IMPROVEMENT_PAIRS = (("susacer", "acer"), ("sussac", "sac"))  # an algorithm with sustain against its plain one
-
-
-def campaign_budgets(path: Path) -> list[int] | None:
-    """The grid budgets of the campaign whose results root is ``path`` (``results/NAME`` with a
-    ``susacer_jax/configs/campaign/NAME.yaml``), or None when ``path`` is not one."""
-    spec_path = config_group("campaign") / f"{Path(path).name}.yaml"
-    if not spec_path.is_file():
-        return None
-    spec = yaml.safe_load(spec_path.read_text()) or {}
-    try:
-        return sorted({int(float(grid["budget"])) for grid in spec["grids"]})
-    except (KeyError, TypeError, ValueError):
-        raise ReportError(f"{spec_path}: its grids have no readable budget") from None
-
-
-def improvements(stats: Sequence[GroupStats], budget: int) -> list[dict]:
-    """Per env, the probability that a run with sustain beats a run of its plain algorithm (final result and
-    AULC), with percentile-bootstrap 95% intervals (each algorithm's runs resampled on their own)."""
-    by_key = {(s.key.env, s.key.backend, s.key.time_scale, s.key.setting, s.key.algo): s for s in stats}
-    rows = []
-    for (env, backend, k, setting, algo), ours in by_key.items():
-        for sustained, plain in IMPROVEMENT_PAIRS:
-            theirs = by_key.get((env, backend, k, setting, plain))
-            if algo != sustained or theirs is None:
-                continue
-            row = {"env": env, "backend": backend, "time_scale": k, "setting": setting, "budget": budget, "algo": algo,
-                   "baseline": plain, "runs": len(ours.runs), "baseline_runs": len(theirs.runs)}
-            for name, x, y in (("final", ours.finals, theirs.finals), ("aulc", ours.aulcs, theirs.aulcs)):
-                low, high = seed_statistics.improvement_interval(x, y)
-                row |= {f"{name}_poi": float(seed_statistics.probability_of_improvement(x, y)),
-                        f"{name}_poi_low": _nan_to_none(low), f"{name}_poi_high": _nan_to_none(high)}
-            rows.append(row)
-    return rows
+# --- budgets: a table per budget and the results page
 
 
 def improvement_table(rows: list[dict]) -> list[str]:
@@ -814,7 +281,7 @@ def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *,
             sections += [*header, f"No run has reached {budget} steps yet ({len(waiting)} on their way).", ""]
             continue
         stats = [group_stats(key, group, interval, budget) for key, group in group_runs(at).items()]
-        budget_rows = [{**_table_row(s), "budget": budget} for s in stats]
+        budget_rows = [{**table_row(s), "budget": budget} for s in stats]
         rows += budget_rows
         poi = improvements(stats, budget)
         poi_rows += poi
@@ -895,19 +362,6 @@ def kept_reading(page: Path) -> list[str]:
 # --- time scales (env.time_scale): the same task at k times finer control
 
 
-def _by_setting(stats: Sequence[GroupStats]) -> list[list[GroupStats]]:
-    """The groups of each setting (a group key but its time scale), each list ordered by k."""
-    settings: dict[GroupKey, list[GroupStats]] = {}
-    for s in stats:
-        settings.setdefault(s.key._replace(time_scale=1), []).append(s)
-    return [sorted(members, key=lambda m: m.key.time_scale) for members in settings.values()]
-
-
-def time_scale_rows(stats: Sequence[GroupStats]) -> list[dict]:
-    """Table rows (``_table_row``) of the settings with runs at two or more k: ordered by setting, then k."""
-    return [_table_row(m) for members in _by_setting(stats) if len(members) > 1 for m in members]
-
-
 def time_scale_table(rows: list[dict]) -> list[str]:
     head = ["env", "backend", "algo", "k", "seeds", "final, mean ± std", "final, IQM [95% CI]", "AULC, mean ± std",
             "AULC, IQM [95% CI]"]
@@ -936,7 +390,7 @@ def plot_time_scale(stats: Sequence[GroupStats], path: Path, title: str) -> Path
     the mean over runs with the bootstrap 95% interval of the mean as error bars."""
     fig = figure(8, 4.5)
     ax = fig.add_subplot()
-    settings = [members for members in _by_setting(stats) if len(members) > 1]
+    settings = [members for members in by_setting(stats) if len(members) > 1]
     ticks = sorted({m.key.time_scale for members in settings for m in members})
     for members in settings:
         ks = np.array([m.key.time_scale for m in members])
@@ -958,32 +412,6 @@ def plot_time_scale(stats: Sequence[GroupStats], path: Path, title: str) -> Path
 
 
 # --- ablation (E0 x T_E)
-
-ABLATION_COLUMNS = TABLE_COLUMNS
-
-
-def paper_ablation(key: GroupKey) -> PaperResult | None:
-    """The paper's ``ablation`` row for (env, E0, T_E) of a SusACER group, if there is one."""
-    env_id = PYBULLET_IDS.get(key.env, key.env)
-    for row in load_reference():
-        if (row["table"], row["algo"], row["env"]) == ("ablation", "susacer", env_id) and (
-            _number(row["E0"]) == key.e0 and _number(row["T_E"]) == key.te
-        ):
-            return PaperResult(*map(float, (row["result_mean"], row["result_std"], row["aulc_mean"], row["aulc_std"])))
-    return None
-
-
-def ablation_table(stats: Sequence[GroupStats]) -> list[dict]:
-    """One row per (env, backend, algo, E0, T_E) with :data:`ABLATION_COLUMNS`; paper numbers: ``ablation`` rows."""
-    rows = []
-    for s in stats:
-        paper = paper_ablation(s.key) if s.key.algo == "susacer" else None
-        notes = [n for n in s.notes if not n.startswith("no paper run with")]
-        if paper is None and s.key.env in PYBULLET_IDS and s.key.algo == "susacer":
-            notes.append(f"not in the paper's ablation grid (E0={s.key.e0}, T_E={s.key.te})")
-        row = _table_row(dataclasses.replace(s, paper=paper, notes=tuple(notes)))
-        rows.append(row)
-    return rows
 
 
 def _grid_axes(rows: Sequence[dict]) -> tuple[list, list]:

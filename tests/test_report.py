@@ -12,6 +12,8 @@ import numpy as np
 import pytest
 
 from susacer_jax import report
+from susacer_jax.analysis import groups
+from susacer_jax.run import records
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 GRID = [0, 600_000, 1_200_000, 1_800_000, 2_400_000, 3_000_000]  # every 6e5 up to the paper's 3e6
@@ -108,7 +110,7 @@ def test_report_numbers_paper_columns_and_notes(runs_root, tmp_path, capsys):
     out = tmp_path / "report"
     assert report.main([str(runs_root), "--out", str(out)]) == 0
     rows = read_csv(out / "results.csv")
-    assert list(rows[0]) == list(report.TABLE_COLUMNS)
+    assert list(rows[0]) == list(groups.TABLE_COLUMNS)
     assert [r["algo"] for r in rows] == ["susacer", "acer", "sac"]  # the paper's order
     sus, acer, sac = rows
 
@@ -156,7 +158,7 @@ def test_report_numbers_paper_columns_and_notes(runs_root, tmp_path, capsys):
 def test_plot_is_a_readable_png(runs_root, tmp_path):
     from matplotlib import image
 
-    runs = [report.load_run(p) for p in report.find_runs([runs_root])]
+    runs = [records.load_run(p) for p in records.find_runs([runs_root])]
     written = report.write_report(runs, tmp_path / "out")
     assert set(written) == {"results.csv", "results.md", "curves_hopper.png"}
     png = written["curves_hopper.png"]
@@ -188,7 +190,7 @@ def test_group_with_different_lengths_uses_the_shortest_run_and_notes_backend(tm
         total=120_000,
         finished=False,
     )
-    (row,) = report.summary_table(report.group_runs(report.load_run(p) for p in report.find_runs([root])))
+    (row,) = groups.summary_table(groups.group_runs(records.load_run(p) for p in records.find_runs([root])))
     assert (row["runs"], row["steps"]) == (2, 60_000)
     assert (row["final_mean"], row["final_std"]) == (30.0, 10.0)  # finals 20 and 40 at the common step 6e4
     assert (row["aulc_mean"], row["aulc_std"]) == (15.0, 5.0)  # (5 + 15) / 2 = 10 and (10 + 30) / 2 = 20
@@ -202,7 +204,7 @@ def test_susacer_paper_numbers_come_from_the_ablation_or_stay_blank(tmp_path):
     make_run(tmp_path / "a", algo="susacer", e0=4, te=100000, returns=SUSACER[0])
     make_run(tmp_path / "b", algo="susacer", e0=3, te=100000, returns=SUSACER[0])
     make_run(tmp_path / "c", env="humanoid", algo="sussac", e0=2, te=100000, returns=SUSACER[0])
-    rows = report.summary_table(report.group_runs(report.load_run(p) for p in report.find_runs([tmp_path])))
+    rows = groups.summary_table(groups.group_runs(records.load_run(p) for p in records.find_runs([tmp_path])))
     by_setting = {(r["env"], r["e0"]): r for r in rows}
     ablation = by_setting["hopper", 4]
     assert (ablation["paper_final_mean"], ablation["paper_final_std"]) == (2551.0, 133.0)
@@ -215,16 +217,16 @@ def test_susacer_paper_numbers_come_from_the_ablation_or_stay_blank(tmp_path):
 def test_interval_subsamples_to_the_paper_grid(tmp_path):
     steps = list(range(0, 60_001, 10_000))
     make_run(tmp_path / "r", steps=steps, returns=[0, 1, 2, 3, 4, 5, 6], total=60_000)
-    run = report.load_run(tmp_path / "r")
-    stats = report.group_stats(report.GroupKey("hopper", "pybullet", "acer", None, None), [run], 30_000)
+    run = records.load_run(tmp_path / "r")
+    stats = groups.group_stats(groups.GroupKey("hopper", "pybullet", "acer", None, None), [run], 30_000)
     assert stats.steps.tolist() == [0, 30_000, 60_000]
     assert stats.values.tolist() == [[0.0, 3.0, 6.0]]
     assert stats.aulcs.tolist() == [3.0]
     assert "paper numbers are at 3000000 steps" in stats.notes
     # a run evaluated less often than the grid keeps its own steps (bucket ends would move them)
     make_run(tmp_path / "coarse", steps=[0, 50_000, 100_000], returns=[0, 1, 2], total=100_000)
-    coarse = report.load_run(tmp_path / "coarse")
-    stats = report.group_stats(report.GroupKey("hopper", "pybullet", "acer", None, None), [coarse], 30_000)
+    coarse = records.load_run(tmp_path / "coarse")
+    stats = groups.group_stats(groups.GroupKey("hopper", "pybullet", "acer", None, None), [coarse], 30_000)
     assert stats.steps.tolist() == [0, 50_000, 100_000]
     assert "not subsampled to 30000 steps (evaluated less often): seed 0" in stats.notes
 
@@ -233,7 +235,7 @@ def test_resumed_run_rows_that_go_back_are_replaced(tmp_path):
     folder = make_run(tmp_path / "r", steps=[0, 10, 20], returns=[0, 1, 2], total=20)
     with open(folder / "evaluations.csv", "a") as f:
         f.write("10,5,1.0,1000\n20,6,1.0,1000\n")  # resumed from the checkpoint at step 10
-    run = report.load_run(folder)
+    run = records.load_run(folder)
     assert run.steps.tolist() == [0, 10, 20] and run.returns.tolist() == [0.0, 5.0, 6.0]
     assert run.finished and run.config["env"]["name"] == "hopper"
 
@@ -263,8 +265,8 @@ def test_run_without_evaluations_yet_is_skipped_with_a_warning(tmp_path, capsys)
 def test_missing_column_names_the_file_and_the_column(tmp_path, capsys):
     folder = make_run(tmp_path / "r", returns=ACER[0])
     (folder / "evaluations.csv").write_text("step,return_std\n0,1.0\n")
-    with pytest.raises(report.ReportError, match=r"evaluations\.csv: missing column 'return_mean'"):
-        report.load_run(folder)
+    with pytest.raises(records.ReportError, match=r"evaluations\.csv: missing column 'return_mean'"):
+        records.load_run(folder)
     assert report.main([str(tmp_path), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and str(folder / "evaluations.csv") in err and "'return_mean'" in err
@@ -284,8 +286,8 @@ def test_a_cut_or_damaged_row_stops_the_report_naming_file_and_line(tmp_path, ca
     folder = make_run(tmp_path / "r", steps=[0, 1504], returns=[0.0, 10.0], total=3008, dt=0.008)
     with open(folder / "evaluations.csv", "a") as f:
         f.write(last_row + "\n")
-    with pytest.raises(report.ReportError, match=message):
-        report.load_run(folder)
+    with pytest.raises(records.ReportError, match=message):
+        records.load_run(folder)
     assert report.main([str(tmp_path), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and f"{folder / 'evaluations.csv'}:4:" in err
@@ -336,7 +338,7 @@ def test_budget_report_counts_runs_that_reached_each_budget_and_labels_the_paper
     for seed, returns in enumerate(([0, 500], [0, 600], [0, 950])):
         make_run(root / "hopper-acer" / f"seed{seed}", algo="acer", seed=seed, steps=[0, 100_000], returns=returns,
                  total=100_000)
-    assert report.campaign_budgets(root) == [100_000, 300_000]  # susacer_jax/configs/campaign/paper_reduced.yaml
+    assert records.campaign_budgets(root) == [100_000, 300_000]  # susacer_jax/configs/campaign/paper_reduced.yaml
     page = tmp_path / "docs" / "results.md"
     assert report.main([str(root), "--out", str(tmp_path / "out"), "--page", str(page)]) == 0
     rows = read_csv(tmp_path / "out" / "results.csv")
@@ -381,7 +383,7 @@ def test_time_scaled_runs_share_one_clock_and_are_reported_against_k(tmp_path):
                          steps=[s * k for s in grid], returns=[0.0, 10.0 * k, 20.0 * k + shift + seed], total=1000,
                          e0=2 if algo == "susacer" else None, te=300000 if algo == "susacer" else None,
                          time_scale=k, dt=0.0165 / k)
-    runs = [report.load_run(p) for p in report.find_runs([tmp_path])]
+    runs = [records.load_run(p) for p in records.find_runs([tmp_path])]
     assert all(run.steps.tolist() == grid for run in runs) and all(run.finished for run in runs)
     written = report.write_budget_report(runs, [1000], tmp_path / "out")
     with open(written["results.csv"]) as f:
@@ -400,9 +402,9 @@ def test_time_scaled_runs_share_one_clock_and_are_reported_against_k(tmp_path):
     assert all(run.dt == pytest.approx(0.0165, rel=1e-3) for run in runs)
     seconds = report.write_budget_report(runs, [1000], tmp_path / "by_seconds", x="seconds")
     assert seconds["curves_hopper_pybullet_1000.png"].read_bytes().startswith(PNG_MAGIC)
-    old = report.load_run(make_run(tmp_path / "old" / "seed0", steps=grid, returns=[0.0, 1.0, 2.0], total=1000))
+    old = records.load_run(make_run(tmp_path / "old" / "seed0", steps=grid, returns=[0.0, 1.0, 2.0], total=1000))
     assert old.dt is None
-    with pytest.raises(report.ReportError, match="has no seconds column"):
+    with pytest.raises(records.ReportError, match="has no seconds column"):
         report.write_budget_report([old], [1000], tmp_path / "old_out", x="seconds")
 
 
@@ -414,10 +416,10 @@ def test_y_draws_an_env_column_and_names_a_missing_one(tmp_path, capsys):
     for seed, values in velocities.items():
         make_run(root / f"sus{seed}", backend="spring", algo="susacer", e0=4, te=30000, seed=seed,
                  returns=SUSACER[seed], env_columns={"env_x_velocity": values, "env_reward_ctrl": [-0.1] * 6})
-    runs = [report.load_run(p) for p in report.find_runs([root])]
+    runs = [records.load_run(p) for p in records.find_runs([root])]
     assert set(runs[0].columns) == {"env_x_velocity", "env_reward_ctrl"}
     measured = [run.measuring("env_x_velocity") for run in runs]
-    stats = report.group_stats(*next(iter(report.group_runs(measured).items())))
+    stats = groups.group_stats(*next(iter(groups.group_runs(measured).items())))
     np.testing.assert_allclose(stats.values.mean(axis=0), [0.0, 0.3, 0.6, 0.9, 1.2, 1.5])
     np.testing.assert_allclose(sorted(stats.finals), [0.5, 2.5])
 
@@ -443,13 +445,13 @@ def test_a_run_folder_from_before_an_option_groups_with_the_options_default(tmp_
         for scale in (0.01, 0.1):
             make_run(root / f"s{scale}-{seed}", backend="spring", algo="susacer", e0=4, te=30000, seed=seed,
                      returns=SUSACER[seed], algo_settings={"actor_lr": 1e-4, "actor_output_scale": scale})
-    groups = report.group_runs(report.load_run(p) for p in report.find_runs([root]))
-    settings = {key.setting: sorted(run.path.name for run in runs) for key, runs in groups.items()}
+    grouped = groups.group_runs(records.load_run(p) for p in records.find_runs([root]))
+    settings = {key.setting: sorted(run.path.name for run in runs) for key, runs in grouped.items()}
     assert settings == {"algo.actor_output_scale=0.01": ["s0.01-0", "s0.01-1"],
                         "algo.actor_output_scale=0.1": ["s0.1-0", "s0.1-1"],
                         "algo.actor_output_scale=1.0": ["old0", "old1"]}
-    assert report.algo_defaults("acer")["e0"] == 1.0  # acer.yaml over the susacer.yaml it names as its default
-    assert report.algo_defaults("acer")["actor_output_scale"] == 1.0 and report.algo_defaults("nonesuch") == {}
+    assert groups.algo_defaults("acer")["e0"] == 1.0  # acer.yaml over the susacer.yaml it names as its default
+    assert groups.algo_defaults("acer")["actor_output_scale"] == 1.0 and groups.algo_defaults("nonesuch") == {}
 
 
 def test_a_sweeps_points_are_groups_of_their_own_and_older_runs_do_not_split(tmp_path):
@@ -464,12 +466,12 @@ def test_a_sweeps_points_are_groups_of_their_own_and_older_runs_do_not_split(tmp
                  algo_settings={"actor_lr": 1e-4})
     make_run(root / "acer2", backend="spring", algo="acer", seed=2, returns=ACER[0],
              algo_settings={"actor_lr": 1e-4, "normalize_obs": "false"})
-    groups = report.group_runs(report.load_run(p) for p in report.find_runs([root]))
-    settings = {(key.algo, key.setting): len(runs) for key, runs in groups.items()}
+    grouped = groups.group_runs(records.load_run(p) for p in records.find_runs([root]))
+    settings = {(key.algo, key.setting): len(runs) for key, runs in grouped.items()}
     assert settings == {("susacer", "algo.normalize_obs=true"): 2, ("susacer", "algo.normalize_obs=false"): 2,
                         ("acer", ""): 3}
-    stats = [report.group_stats(key, runs) for key, runs in groups.items()]
-    rows = {s.label: report._table_row(s) for s in stats}
+    stats = [groups.group_stats(key, runs) for key, runs in grouped.items()]
+    rows = {s.label: groups.table_row(s) for s in stats}
     assert rows["susacer E0=4 T_E=30000 algo.normalize_obs=true"]["final_mean"] == (2500 + 3000) / 2
     assert rows["susacer E0=4 T_E=30000 algo.normalize_obs=false"]["final_mean"] == (1200 + 1600) / 2
     table = "\n".join(report.results_table(list(rows.values())))
