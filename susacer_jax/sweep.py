@@ -36,19 +36,17 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from omegaconf import DictConfig, OmegaConf
 
 import envs
 from susacer_jax.algos import swept_keys
 from susacer_jax.config import ConfigError
-from susacer_jax.core.replay import ReplayState, buffer_note
+from susacer_jax.core.replay import buffer_note
 from susacer_jax.files import csv_text, write_atomic
-from susacer_jax.run import loop
-from susacer_jax.run.evaluation import make_evaluator
 from susacer_jax.run.logger import format_duration
-from susacer_jax.run.loop import run_keys, run_program, train
-from susacer_jax.run.plan import RunPlan, build_agent, make_env, plan_run
+from susacer_jax.run.loop import run_program, train
+from susacer_jax.run.plan import RunPlan, make_env, plan_run
+from susacer_jax.run.programs import MEMORY_FRACTION, Program, VmappedProgram, devices_of, run_keys, stack_trees
 
 # Config nodes that configure the sweep itself, not a run: ignored when grouping points into programs.
 SWEEP_NODES = ("sweep", "hydra")
@@ -71,11 +69,16 @@ SUMMARY_TAIL = (
 @dataclasses.dataclass(frozen=True)
 class PointGroup:
     """Sweep points that share one compiled program (they differ only in swept numbers): ``points`` index the
-    sweep's configs. Not ``run.loop.Program``, the compiled program itself."""
+    sweep's configs, each planned once (``plans``). Not ``run.programs.Program``, the compiled program itself."""
+
+    @property
+    def plan(self) -> RunPlan:
+        """The first point's plan: what the points share."""
+        return self.plans[0]
 
     index: int
     points: tuple[int, ...]
-    plan: RunPlan  # the first point's plan (static parts are equal across the program)
+    plans: tuple[RunPlan, ...]  # each point's plan (their static parts are equal)
     config: DictConfig  # the first point's config: its env (make_env), eval.episodes and all the points share
 
 
@@ -163,7 +166,7 @@ def plan_sweep(cfgs: Sequence[DictConfig], overrides: Sequence[Sequence[str]] | 
             PointGroup(
                 index=number,
                 points=tuple(points),
-                plan=plans[points[0]],
+                plans=tuple(plans[p] for p in points),
                 config=first,
             )
         )
@@ -176,58 +179,6 @@ def static_differences(cfgs: Sequence[DictConfig], programs: Sequence[PointGroup
     swept = set(_ordered_union(point_swept_keys(flat) for flat in flats))
     keys = sorted({k for flat in flats for k in flat if k not in swept})
     return [k for k in keys if len({_format_value(flat.get(k)) for flat in flats}) > 1]
-
-
-def piece_layout(num_points: int, max_parallel: int | None, num_devices: int) -> tuple[int, int, int]:
-    """(pieces, points per piece, devices used): equal pieces of at most max_parallel real points each, the piece
-    size rounded up to a multiple of the devices used (short pieces are padded)."""
-    limit = num_points if max_parallel is None else min(max_parallel, num_points)
-    pieces = math.ceil(num_points / limit)
-    size = math.ceil(num_points / pieces)
-    devices = min(num_devices, size)
-    return pieces, math.ceil(size / devices) * devices, devices
-
-
-def _state_layout(state_type: type, batched: Any, shared: Any):
-    """A prefix tree shaped like the algorithm's train state (a NamedTuple): ``shared`` for the counters that are
-    equal at every point of a program (environment steps, updates and, if it has a replay buffer, the buffer's
-    cursor and size), ``batched`` elsewhere."""
-    layout = state_type(*[batched] * len(state_type._fields))._replace(env_steps=shared, updates=shared)
-    if "replay" in state_type._fields:
-        layout = layout._replace(replay=ReplayState(data=batched, cursor=shared, size=shared))
-    return layout
-
-
-def _unbatch_counters(state):
-    """The batched state with the shared counters (see :func:`_state_layout`) taken from the first point."""
-    state = state._replace(env_steps=state.env_steps[0], updates=state.updates[0])
-    if "replay" in type(state)._fields:
-        state = state._replace(replay=state.replay._replace(cursor=state.replay.cursor[0], size=state.replay.size[0]))
-    return state
-
-
-MEMORY_FRACTION = 0.5  # of the devices' memory that one piece's train states may take when max_parallel is None
-
-
-def memory_budget(devices: Sequence[jax.Device]) -> int | None:
-    """Bytes one piece's train states may take: MEMORY_FRACTION of the accelerators' memory, or of the host's
-    available memory for CPU devices (they share it); None if unknown."""
-    if devices[0].platform == "cpu":
-        try:
-            return int(MEMORY_FRACTION * os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
-        except (AttributeError, OSError, ValueError):
-            return None
-    limits = [(device.memory_stats() or {}).get("bytes_limit") for device in devices]
-    return int(MEMORY_FRACTION * sum(limits)) if all(limits) else None
-
-
-def _devices_of(tree) -> int:
-    """How many devices the arrays of ``tree`` live on (the sharded state: the mesh size)."""
-    return len({device for leaf in jax.tree.leaves(tree) for device in leaf.devices()})
-
-
-def _stack(trees):
-    return jax.tree.map(lambda *xs: jnp.stack(xs), *trees)
 
 
 def run_sweep(
@@ -327,105 +278,30 @@ def _status(summary: dict) -> str:
     return "stopped" if "stopped_at" in summary else "completed"
 
 
-class _ProgramRunner:
-    """One program: the env, the agent and the three batched functions (init, chunk, evaluation), sharded over a
-    1-D device mesh; the chunk and the evaluator are compiled once and serve every piece."""
-
-    def __init__(self, program: PointGroup, max_parallel: int | None):
-        self.program = program
-        self.plan = plan = program.plan
-        self.train_env = make_env(program.config, program.config.num_envs)
-        eval_env = make_env(program.config, program.config.eval.episodes)
-        agent = build_agent(plan, self.train_env)
-        evaluate_one = make_evaluator(eval_env, agent.mean_action)
-
-        all_devices = jax.devices()
-        state_shape = jax.eval_shape(agent.init, jax.random.PRNGKey(0), plan.hyper)  # traces, compiles nothing
-        self.bytes_per_point = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(state_shape))
-        self.capped = None
-        if max_parallel is None:  # all points at once, unless their train states would not fit in memory
-            budget = memory_budget(all_devices)
-            if budget is not None and self.bytes_per_point * len(program.points) > budget:
-                max_parallel = self.capped = max(1, budget // self.bytes_per_point)
-        self.num_pieces, self.piece_size, self.num_devices = piece_layout(
-            len(program.points), max_parallel, len(all_devices))
-        self.platform = all_devices[0].platform
-        mesh = Mesh(np.array(all_devices[: self.num_devices]), ("sweep",))
-        self.sharded = NamedSharding(mesh, PartitionSpec("sweep"))  # leading sweep axis split over the devices
-        # The counters that are the same at every point of a program stay unbatched under vmap: with them, the
-        # "learning has started" test stays a real lax.cond (a batched predicate turns it into a select that runs
-        # the updates at every cycle, also before learning starts) and the replay write at the shared cursor stays
-        # an in-place dynamic-update-slice (a batched cursor turns it into a scatter).
-        state_type = type(state_shape)
-        self.axes = axes = _state_layout(state_type, 0, None)
-        self.state_sharding = state_sharding = _state_layout(state_type, self.sharded,
-                                                             NamedSharding(mesh, PartitionSpec()))
-
-        def init(keys, hyper):
-            return _unbatch_counters(jax.vmap(agent.init)(keys, hyper))
-
-        def train_chunk(state):
-            chunk = jax.vmap(lambda s: agent.train_chunk(s, plan.cycles_per_chunk), in_axes=(axes,), out_axes=(axes, 0))
-            return chunk(state)
-
-        def evaluate(params, keys):
-            return jax.vmap(evaluate_one)(params, keys)
-
-        self.init = jax.jit(init, in_shardings=(self.sharded, self.sharded), out_shardings=state_sharding)
-        self.chunk_jit = jax.jit(
-            train_chunk, in_shardings=(state_sharding,), out_shardings=(state_sharding, self.sharded), donate_argnums=0
-        )
-        self.eval_jit = jax.jit(evaluate, in_shardings=(self.sharded, self.sharded), out_shardings=self.sharded)
-        self.compiled_chunk = self.compiled_eval = None
-
-    def point_state(self, state, i: int):
-        """Point ``i``'s own train state (what a single run of it would hold) from the piece's batched state."""
-        return jax.tree.map(lambda axis, sub: sub if axis is None else jax.tree.map(lambda x: x[i], sub),
-                            self.axes, state, is_leaf=lambda x: x is None)
-
-    def batched_state(self, states):
-        """The piece's batched state from its points' own states (a resumed piece), laid out as ``init`` lays it."""
-        stacked = jax.tree.map(lambda axis, *subs: subs[0] if axis is None else _stack(subs), self.axes, *states,
-                               is_leaf=lambda x: x is None)
-        return jax.device_put(stacked, self.state_sharding)
-
-    def compile(self, state, eval_keys) -> float:
-        """Compile the chunk and the evaluator for this piece size (first piece only); returns seconds spent."""
-        if self.compiled_chunk is not None:
-            return 0.0
-        start = time.perf_counter()
-        self.compiled_chunk = self.chunk_jit.lower(state).compile()
-        self.compiled_eval = self.eval_jit.lower(state.actor_params, eval_keys).compile()
-        return time.perf_counter() - start
-
-    def evaluate(self, state, eval_keys, index: int):
-        keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(eval_keys, index)
-        return jax.device_get(self.compiled_eval(state.actor_params, keys))
-
-
 def _run_program(program, cfgs, run_dirs, overrides, max_parallel, log, record) -> None:
     """One program: its points in equal pieces, each piece one vmapped, device-sharded run."""
     program_start = time.perf_counter()
-    runner = _ProgramRunner(program, max_parallel)
+    runner = VmappedProgram(program.plan, program.config, len(program.points), max_parallel)
     points = list(program.points)
     per_piece = math.ceil(len(points) / runner.num_pieces)
     for piece in range(runner.num_pieces):
         real = points[piece * per_piece : (piece + 1) * per_piece]
-        _run_piece(runner, piece, real, cfgs, run_dirs, overrides, log, record)
+        _run_piece(program, runner, piece, real, cfgs, run_dirs, overrides, log, record)
     log(f"sweep program {program.index} done | {len(points)} points | wall "
         f"{format_duration(time.perf_counter() - program_start)}")
 
 
-def _run_piece(runner: _ProgramRunner, piece: int, real: list[int], cfgs, run_dirs, overrides, log, record) -> None:
+def _run_piece(program: PointGroup, runner: VmappedProgram, piece: int, real: list[int], cfgs, run_dirs, overrides,
+               log, record) -> None:
     """One piece: its points as one vmapped program, run by the one training loop (``run.loop.run_program``)."""
     start = time.perf_counter()
-    program, plan, sharded = runner.program, runner.plan, runner.sharded
+    plan, sharded = runner.plan, runner.sharded
     pad = runner.piece_size - len(real)
     members = real + [real[-1]] * pad  # padding: copies whose results are dropped
     keys = [run_keys(cfgs[p].seed) for p in members]  # each point's (init key, evaluation key), as a single run's
     init_keys = jax.device_put(jnp.stack([k[0] for k in keys]), sharded)
     eval_keys = jax.device_put(jnp.stack([k[1] for k in keys]), sharded)
-    hyper = jax.device_put(_stack([plan_run(cfgs[p]).hyper for p in members]), sharded)
+    hyper = jax.device_put(stack_trees([program.plans[program.points.index(p)].hyper for p in members]), sharded)
     state = runner.init(init_keys, hyper)
     compile_s = runner.compile(state, eval_keys)
     backend = runner.train_env.backend
@@ -441,7 +317,7 @@ def _run_piece(runner: _ProgramRunner, piece: int, real: list[int], cfgs, run_di
             f"{' (' + ', '.join(_varying(overrides, points)) + ')' if len(points) > 1 else ''} | env "
             f"{runner.train_env.name} ({backend}) | num_envs {runner.train_env.num_envs} | {plan.env_steps} env "
             f"steps each | {runner.num_pieces} piece(s) of {runner.piece_size} points"
-            f"{f' ({padding} padding)' if padding else ''} | sweep axis sharded over {_devices_of(state)} "
+            f"{f' ({padding} padding)' if padding else ''} | sweep axis sharded over {devices_of(state)} "
             f"{runner.platform} device(s) | "
             f"{buffer_note(state, ' per piece')}compile {compile_s:.1f} s"
         )
@@ -461,7 +337,7 @@ def _run_piece(runner: _ProgramRunner, piece: int, real: list[int], cfgs, run_di
     def join(states):
         return runner.batched_state(states + [states[-1]] * pad)
 
-    batch = loop.Program(plan=plan, train_env=runner.train_env, state=state, chunk=chunk, evaluate=evaluate,
+    batch = Program(plan=plan, train_env=runner.train_env, state=state, chunk=chunk, evaluate=evaluate,
                          split=split, join=join, compile_s=compile_s, start_line=start_line,
                          # a sweep splits its points over the devices (sweep_devices), not one run's physics
                          summary={"devices": 1, "sweep_points": len(real), "sweep_devices": runner.num_devices})

@@ -8,6 +8,7 @@ from conftest import TINY, compose_config, counting_traces
 from test_sweep import assert_same_run
 
 from susacer_jax import sweep
+from susacer_jax.run import programs
 from susacer_jax.run.loop import train
 
 POINTS = [("0", "1.0"), ("1", "0.5")]  # (seed, algo.reward_scale); the single run is POINTS[1]
@@ -34,7 +35,7 @@ def single(tmp_path_factory):
 def test_sac_sweep_point_equals_the_single_run(single, tmp_path):
     dirs = [tmp_path / "grid" / str(i) for i in range(len(POINTS))]
     logs = []
-    with counting_traces(sweep) as traces:
+    with counting_traces(programs) as traces:
         sweep.run_sweep(_configs(), dirs, log=logs.append)
     assert logs[0] == "sweep | 2 points as one vectorised program"
     assert traces == {"train_chunk": 1, "evaluate": 1}

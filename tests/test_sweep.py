@@ -34,7 +34,7 @@ from omegaconf import OmegaConf
 
 from susacer_jax import report, sweep
 from susacer_jax.config import ConfigError
-from susacer_jax.run import checkpoint
+from susacer_jax.run import checkpoint, programs
 from susacer_jax.run.loop import train
 from susacer_jax.run.plan import plan_run
 
@@ -81,7 +81,7 @@ def swept(tmp_path_factory):
     train(_configs()[SINGLE], single, log=lambda *_: None)
     logs = []
     dirs = [root / "grid" / str(i) for i in range(len(POINTS))]
-    with counting_traces(sweep) as counts:
+    with counting_traces(programs) as counts:
         summaries = sweep.run_sweep(_configs(), dirs, None, log=logs.append)
     traces = dict(counts)
     return {"root": root, "single": single, "dirs": dirs, "summaries": summaries, "logs": logs, "traces": traces}
@@ -161,7 +161,7 @@ def test_sweep_summary_lists_every_point(swept):
 def test_chunked_sweep_matches_unchunked(swept, tmp_path):
     logs = []
     dirs = [tmp_path / str(i) for i in range(len(POINTS))]
-    with counting_traces(sweep) as traces:
+    with counting_traces(programs) as traces:
         sweep.run_sweep(_configs(), dirs, max_parallel=2, log=logs.append)
     # 2 pieces of 2 points (the second padded with a copy of its point), one compilation for both.
     assert any("2 piece(s) of 2 points (1 padding)" in line for line in logs), logs
@@ -173,7 +173,7 @@ def test_chunked_sweep_matches_unchunked(swept, tmp_path):
 
 def test_bad_sweep_value_is_one_line_before_compiling(tmp_path):
     cfgs = _configs([("0", "2"), ("1", "abc")])
-    with counting_traces(sweep) as traces, pytest.raises(ConfigError) as error:
+    with counting_traces(programs) as traces, pytest.raises(ConfigError) as error:
         sweep.run_sweep(cfgs, [tmp_path / "a", tmp_path / "b"])
     message = str(error.value)
     assert message.startswith("algo.e0='abc' must be a number") and "sweep point 1" in message
@@ -222,7 +222,7 @@ def test_static_keys_split_a_sweep_into_programs(monkeypatch, tmp_path):
      (5, 2, 2, (3, 2, 2)), (1, None, 2, (1, 1, 1)), (4, 1, 2, (4, 1, 1))],
 )
 def test_piece_layout(points, max_parallel, devices, layout):
-    assert sweep.piece_layout(points, max_parallel, devices) == layout
+    assert programs.piece_layout(points, max_parallel, devices) == layout
 
 
 @pytest.mark.slow  # a long system test: .ci/run runs it after the default test command

@@ -12,6 +12,7 @@ from conftest import TINY, compose_config, counting_traces
 
 from susacer_jax.config import ConfigError
 from susacer_jax.run import loop as train_module
+from susacer_jax.run import programs
 from susacer_jax.run.plan import plan_run
 
 REPO = Path(__file__).resolve().parents[1]
@@ -79,7 +80,7 @@ def test_run_folder_determinism_and_one_compilation(tmp_path):
     for name in ("a", "b"):
         # Run a reports its progress (as Brax's trainers call progress_fn); b does not, and must write the same.
         progress_fn = (lambda step, row: reports.append((step, row))) if name == "a" else None
-        with counting_traces(train_module) as traces:
+        with counting_traces(programs) as traces:
             summaries.append(train_module.train(cfg, tmp_path / name, log=lambda *_: None, progress_fn=progress_fn))
         # 3 chunks and 4 evaluations, each function traced (so compiled) once.
         assert traces == {"train_chunk": 1, "evaluate": 1}

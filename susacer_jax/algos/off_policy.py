@@ -5,20 +5,22 @@ Each function works on the algorithm's own TrainState (a NamedTuple) through the
 ``replay``, ``env_state``, ``sustain``, ``episode_return``, ``env_steps``, ``updates``, ``key``.
 """
 
+import functools
 from collections.abc import Callable
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 
-from envs import VecEnv, sharding
+from envs import VecEnv
+from susacer_jax.algos import parallel
 from susacer_jax.algos.common import adam_step, all_finite, track_episodes  # noqa: F401  (used as off_policy.*)
 from susacer_jax.core import replay, sustain
 
 # policy(inputs, obs [n, obs_dim], noise [n, action_dim]) -> (candidate [n, action_dim], log_prob(action) -> [n]):
 # a draw from the behaviour policy made from standard-normal noise, and the behaviour log-density of whichever
 # action is executed. inputs: the pytree the policy reads (its parameters, the schedule's std), passed in rather
-# than closed over because the policy runs inside each device's program (sharding.per_device).
+# than closed over because the policy runs inside each device's program on a split env (parallel.on_env_shares).
 Policy = Callable[[Any, jax.Array, jax.Array], tuple[jax.Array, Callable[[jax.Array], jax.Array]]]
 
 
@@ -37,20 +39,7 @@ def empty_replay(env: VecEnv, env_state, capacity_per_env: int) -> replay.Replay
         log_prob=jnp.zeros((num_envs,)),
         p=jnp.zeros((num_envs,)),
     )
-    return split_by_env(env, replay.init_replay(capacity_per_env, example))
-
-
-def split_by_env(env: VecEnv, stored: replay.ReplayState) -> replay.ReplayState:
-    """The buffer laid out as the environments are: where the physics is split over several CPU devices
-    (envs/sharding.py), each device holds its own environments' columns, so it writes only its share of a vector
-    step and keeps half the memory (on 2 devices). Unchanged on one device.
-
-    Kept after every write too: left to itself, XLA's partitioner chose a different layout for the buffer inside
-    the training loop than at its ends and moved the whole buffer between them, which more than halved the rate of
-    collection (measured: docs/benchmarks.md, "Device splitting")."""
-    if env.layout is None:
-        return stored
-    return stored._replace(data=sharding.constrain(stored.data, env.layout.stacked))
+    return parallel.keep_split(env, replay.init_replay(capacity_per_env, example))
 
 
 # Fields of an off-policy TrainState that hold one entry per environment: split over the devices with the physics,
@@ -60,90 +49,79 @@ PER_ENV_FIELDS = ("replay", "env_state", "sustain", "episode_return")
 
 def minibatch_gradients(env: VecEnv, state, batch_size: int, sample: Callable, gradients: Callable,
                         sample_key: jax.Array, gradient_key: jax.Array) -> Any:
-    """``gradients(learner, batch, gradient_key)`` on a minibatch ``sample(state.replay, sample_key, batch_size)``.
+    """``gradients(learner, batch, gradient_key)`` on a minibatch ``sample(state.replay, sample_key, batch_size)``:
+    a pytree of means over the minibatch (gradients, metrics); data parallel over a split env
+    (``parallel.minibatch_gradients``).
 
     learner: ``state`` without its per-environment fields (``PER_ENV_FIELDS`` set to None): parameters, optimiser
-    states, counters, hyperparameters. gradients returns a pytree of means over the minibatch (gradients, metrics).
-
-    On one device, exactly that. Where the environments are split over several devices (``env.layout``) and their
-    count divides ``batch_size``, data parallel as Brax's trainers are (``sharding.mean_over_devices``): device d
-    draws batch_size / devices samples from its own environments' columns of the buffer with
-    ``fold_in(sample_key, d)``, computes ``gradients`` on them with ``fold_in(gradient_key, d)``, and the results
-    are averaged over the devices. The minibatch is then stratified by device (each device's environments give
-    exactly their share): every stored step is still drawn with the same probability when the sampler is uniform
-    over stored steps (SAC), and agent-step starts (SusACER) are uniform within each device's environments, whose
-    agent-step counts differ only by the sustain process's noise. Sampling the whole minibatch and letting XLA's
-    partitioner split it was slower (envs/sharding.py; measured: docs/benchmarks.md, "Device splitting").
+    states, counters, hyperparameters.
     """
     learner = state._replace(**{field: None for field in PER_ENV_FIELDS})
-    layout = env.layout
-    if layout is None or batch_size % layout.devices:
-        return gradients(learner, sample(state.replay, sample_key, batch_size), gradient_key)
+    return parallel.minibatch_gradients(env, state.replay, learner, batch_size, sample, gradients, sample_key,
+                                        gradient_key)
 
-    def on_device(data, whole, device):
-        learner, buffer, sample_key, gradient_key = whole
-        batch = sample(buffer._replace(data=data), jax.random.fold_in(sample_key, device), batch_size // layout.devices)
-        return gradients(learner, batch, jax.random.fold_in(gradient_key, device))
 
-    whole = (learner, state.replay._replace(data=None), sample_key, gradient_key)
-    return sharding.mean_over_devices(on_device, layout, state.replay.data, whole)
+def act_and_step(env: VecEnv, per_env: tuple, shared: tuple, rows: Callable, policy: Policy,
+                 hold_limit: int) -> tuple[tuple, tuple, dict]:
+    """One vector step of ``env``'s n environments: the behaviour policy's candidate, the sustain decision, the env
+    step, the transition to store and the episode returns.
+
+    per_env: (env_state, sustain_state, episode_return [n]); shared: (policy_inputs, noise [N, action_dim] standard
+    normal, sustain_keys [N] keys, p []), the noise and keys drawn for all N environments; ``rows`` takes this
+    call's n of them (``parallel.on_env_shares``). Returns ((env_state, sustain_state, episode_return, transition
+    [n, ...]), (), totals: finished-episode return sum and count, new actions).
+    """
+    env_state, sustain_state, episode_return = per_env
+    policy_inputs, noise, sustain_keys, p = shared
+    obs = env_state.obs
+    candidate, log_prob = policy(policy_inputs, obs, rows(noise))
+    decision = jax.vmap(sustain.decide, in_axes=(0, 0, 0, 0, 0, None, None))(
+        rows(sustain_keys),
+        candidate,
+        sustain_state.previous_action,
+        sustain_state.hold_length,
+        sustain_state.episode_start,
+        p,
+        hold_limit,
+    )
+    env_state, result = env.step(env_state, decision.action)
+    ended = result.terminated | result.truncated
+    transition = replay.Transition(
+        obs=obs,
+        action=decision.action,
+        reward=result.reward,
+        terminated=result.terminated,
+        truncated=result.truncated,
+        next_obs=result.final_obs,
+        new=decision.new,
+        forced=decision.forced,
+        log_prob=log_prob(decision.action),
+        p=jnp.broadcast_to(p, result.reward.shape),
+    )
+    episode_return, finished_sum, finished = track_episodes(episode_return, result.reward, ended)
+    per_env = (env_state, sustain.advance(sustain_state, decision, ended), episode_return, transition)
+    totals = {"finished_return_sum": finished_sum, "finished_episodes": finished, "new_actions": jnp.sum(decision.new)}
+    return per_env, (), totals
 
 
 def collect_step(env: VecEnv, state, policy: Policy, policy_inputs: Any, p: jax.Array,
-                 hold_limit: int) -> tuple[Any, dict]:
-    """One vector step: the behaviour policy's candidate, the sustain decision (keep the held action with
-    probability 1 - p; new at episode starts and after ``hold_limit`` steps), env step, replay add, episode returns.
+                 hold_limit: int, noise: jax.Array | None = None) -> tuple[Any, dict]:
+    """One vector step (``act_and_step``), its transitions added to the replay buffer: keep the held action with
+    probability 1 - p; new at episode starts and after ``hold_limit`` steps. With p = 1 every step takes the
+    candidate: the plain algorithm (ACER, SAC).
 
-    With p = 1 every step takes the candidate: the plain algorithm (ACER, SAC).
-
-    On a split env each device acts for and steps its own environments (``sharding.per_device``): nothing an agent
-    reads is gathered whole, and the devices meet at the gradient step's mean instead (minibatch_gradients). The
-    noise and the sustain keys are drawn for all environments and each device takes its rows, so the numbers are
-    those of one device. Stepping per device instead of through ``env.step`` saves the per-step wait for the slower
-    device (measured for PPO's rollout, where the devices meet once per rollout: docs/benchmarks.md, "Device
-    splitting").
+    noise: the [num_envs, action_dim] noise the policy turns into candidates, drawn by the algorithm's own
+    exploration process (coloured, autocorrelated); None: white, standard normal, drawn here. The noise and the
+    sustain keys are drawn for all environments, so that each device of a split env takes its rows of the same
+    numbers (``parallel.on_env_shares``).
     """
     key, noise_key, sustain_key = jax.random.split(state.key, 3)
-    noise = jax.random.normal(noise_key, (env.num_envs, env.action_size))
+    if noise is None:
+        noise = jax.random.normal(noise_key, (env.num_envs, env.action_size))
     sustain_keys = jax.random.split(sustain_key, env.num_envs)
-
-    def step(env, per_env, whole, device):
-        env_state, sustain_state, episode_return = per_env
-        policy_inputs, noise, sustain_keys, p = whole
-        rows = lambda whole_array: sharding.device_rows(whole_array, device, env.num_envs)
-        obs = env_state.obs
-        candidate, log_prob = policy(policy_inputs, obs, rows(noise))
-        decision = jax.vmap(sustain.decide, in_axes=(0, 0, 0, 0, 0, None, None))(
-            rows(sustain_keys),
-            candidate,
-            sustain_state.previous_action,
-            sustain_state.hold_length,
-            sustain_state.episode_start,
-            p,
-            hold_limit,
-        )
-        env_state, result = env.step(env_state, decision.action)
-        ended = result.terminated | result.truncated
-        transition = replay.Transition(
-            obs=obs,
-            action=decision.action,
-            reward=result.reward,
-            terminated=result.terminated,
-            truncated=result.truncated,
-            next_obs=result.final_obs,
-            new=decision.new,
-            forced=decision.forced,
-            log_prob=log_prob(decision.action),
-            p=jnp.broadcast_to(p, result.reward.shape),
-        )
-        episode_return, finished_sum, finished = track_episodes(episode_return, result.reward, ended)
-        per_env = (env_state, sustain.advance(sustain_state, decision, ended), episode_return, transition)
-        totals = {"finished_return_sum": finished_sum, "finished_episodes": finished,
-                  "new_actions": jnp.sum(decision.new)}
-        return per_env, (), totals
-
-    (env_state, sustain_state, episode_return, transition), _, totals = sharding.per_device(
-        step, env, (state.env_state, state.sustain, state.episode_return), (policy_inputs, noise, sustain_keys, p)
+    act = functools.partial(act_and_step, policy=policy, hold_limit=hold_limit)
+    (env_state, sustain_state, episode_return, transition), _, totals = parallel.on_env_shares(
+        act, env, (state.env_state, state.sustain, state.episode_return), (policy_inputs, noise, sustain_keys, p)
     )
     info = {
         "finished_return_sum": totals["finished_return_sum"],
@@ -151,7 +129,7 @@ def collect_step(env: VecEnv, state, policy: Policy, policy_inputs: Any, p: jax.
         "new_action_fraction": totals["new_actions"] / env.num_envs,
     }
     state = state._replace(
-        replay=split_by_env(env, replay.add(state.replay, transition)),
+        replay=parallel.keep_split(env, replay.add(state.replay, transition)),
         env_state=env_state,
         sustain=sustain_state,
         episode_return=episode_return,
@@ -169,7 +147,7 @@ def begin_episodes(env: VecEnv, state, key: jax.Array):
     outside the train state and cannot be checkpointed: a resumed run then continues exactly as the uninterrupted
     one does (docs/algorithm.md, "Runs on host simulators")."""
     return state._replace(
-        replay=split_by_env(env, replay.close_rows(state.replay)),
+        replay=parallel.keep_split(env, replay.close_rows(state.replay)),
         env_state=env.reset(key),
         sustain=sustain.init_sustain_state(env.num_envs, env.action_size),
         episode_return=jnp.zeros_like(state.episode_return),

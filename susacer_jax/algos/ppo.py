@@ -3,7 +3,7 @@ one TrainState pytree, on the same environment layer, evaluator and run folder a
 
 A cycle is one rollout of ``horizon`` vector steps over every environment (kept in a rollout array, not the replay
 buffer; on an env split over CPU devices each device steps its own environments for the whole rollout, see
-``Ppo.rollout``), then ``epochs`` passes over it in shuffled minibatches of ``minibatch_size`` environment steps.
+``algos/parallel.py``), then ``epochs`` passes over it in shuffled minibatches of ``minibatch_size`` environment steps.
 The jitted training chunk is ``lax.scan`` over cycles, as for ACER; the numbers a sweep varies live in
 ``TrainState.hyper``.
 
@@ -47,7 +47,8 @@ import jax.numpy as jnp
 import optax
 from flax.linen.initializers import orthogonal
 
-from envs import EnvState, VecEnv, sharding
+from envs import EnvState, VecEnv
+from susacer_jax.algos import parallel
 from susacer_jax.algos.common import adam_step, all_finite, linear_decay, swept_arrays, track_episodes
 from susacer_jax.config import ConfigError, choice, flag, number, plan_lr_decay, plan_networks, value_at
 from susacer_jax.core import losses, normalization
@@ -233,25 +234,25 @@ class Ppo:
     def rollout(self, state: TrainState) -> tuple[TrainState, Rollout, dict]:
         """``horizon`` vector steps: the rollout [T, N, ...] and its finished-episode counts (summed).
 
-        On a split env (envs/sharding.py) each device steps its own environments for the whole rollout
-        (``sharding.per_device``) and the devices meet once, at its end. Every step draws the noise of all N
-        environments from one key and each device takes its own rows, so the numbers are those of one device.
+        Every step draws the noise of all N environments from its own key and takes the rows of the environments it
+        steps (``rows``: all of them on one device; on a split env each device steps its own environments for the
+        whole rollout, ``parallel.on_env_shares``), so the numbers are those of one device.
         """
         key, rollout_key = jax.random.split(state.key)
         num_envs, action_size = self.env.num_envs, self.env.action_size
 
-        def steps(env: VecEnv, carry, whole, device):
-            actor_params, step_keys = whole
+        def steps(env: VecEnv, carry, shared, rows):
+            actor_params, step_keys = shared
 
             def step(carry, step_key):
-                noise = sharding.device_rows(jax.random.normal(step_key, (num_envs, action_size)), device, env.num_envs)
+                noise = rows(jax.random.normal(step_key, (num_envs, action_size)))
                 return self.collect_step(env, actor_params, carry, noise)
 
             carry, (rollout, info) = jax.lax.scan(step, carry, step_keys)
             return carry, rollout, jax.tree.map(jnp.sum, info)
 
         step_keys = jax.random.split(rollout_key, self.config.horizon)
-        (env_state, episode_return), rollout, info = sharding.per_device(
+        (env_state, episode_return), rollout, info = parallel.on_env_shares(
             steps, self.env, (state.env_state, state.episode_return), (state.actor_params, step_keys)
         )
         state = state._replace(
@@ -266,7 +267,7 @@ class Ppo:
     def training_batch(self, state: TrainState, rollout: Rollout) -> tuple[TrainState, Batch]:
         """Update the observation statistics with the rollout, then values, GAE and targets; flattened to [T*N]."""
         # Whole on every device from here on: the update runs whole on each device (see minibatch_step).
-        rollout = sharding.constrain(rollout, self.env.layout and self.env.layout.whole)
+        rollout = parallel.gathered(self.env, rollout)
         obs_stats = state.actor_params.obs_stats
         if self.config.normalize_obs:
             obs_stats = normalization.update_stats(obs_stats, rollout.obs)
@@ -309,12 +310,7 @@ class Ppo:
         carry: (trainable, opt_state, stopped []); returns the new carry and (applied [], diagnostics).
         """
 
-        # The minibatch is not split over devices, unlike SAC's and SusACER's (off_policy.minibatch_gradients): with
-        # 64-64 networks and 80 minibatches per rollout the cross-device sums cost more than they save (split
-        # along its batch axis by XLA's partitioner, a run was slower than with the minibatch whole). A shuffle
-        # within each device's own environments, so that no sample moves between devices (Brax's pmapped layout),
-        # did not help either: one rollout's update was slower split than whole (measured: docs/benchmarks.md,
-        # "Device splitting").
+        # One device's code: the minibatch is whole on every device of a split env (parallel.gathered says why).
         def step(carry):
             trainable, opt_state, _ = carry
             grads, info = jax.grad(self.loss, has_aux=True)(trainable, obs_stats, minibatch, hyper)

@@ -5,7 +5,6 @@ of time, then alternates them, writing the run folder (``susacer_jax.run.folder`
 """
 
 import dataclasses
-import functools
 import math
 import os
 import shutil
@@ -14,104 +13,18 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import jax
-import numpy as np
 from omegaconf import DictConfig
 
-import envs
-from susacer_jax.core.replay import buffer_note
 from susacer_jax.run import checkpoint
-from susacer_jax.run.evaluation import make_evaluator
 from susacer_jax.run.folder import RunFolder, resolved_config
 from susacer_jax.run.logger import RunLogger, format_duration, sweep_line
-from susacer_jax.run.plan import RunPlan, build_agent, make_env, plan_run
+from susacer_jax.run.plan import RunPlan, plan_run
+from susacer_jax.run.programs import Program, single_program
 from susacer_jax.run.provenance import code_version, cpu_description, provenance, resumed_code
 
 
 class TrainingDiverged(RuntimeError):
     """A loss or a parameter became NaN or infinite; the message names the step and the quantity."""
-
-
-@dataclasses.dataclass
-class Program:
-    """K runs of one plan compiled as one program: what the loop drives. A single run is the program of one point
-    (``single_program``, unbatched); a sweep piece is a vmapped one (``susacer_jax.sweep``).
-
-    ``chunk(state) -> (state, metrics)`` and ``evaluate(state, index) -> EvalResult`` are compiled; metrics are
-    {name: [K]} and the evaluation's arrays [K, episodes]. ``split(state)`` gives each point's own train state (what its
-    checkpoint holds) and ``join(states)`` the program's state from them (a resume). ``begin_episodes(state, chunk)``
-    starts fresh episodes (host simulators; None where the state holds the whole simulator).
-    """
-
-    plan: RunPlan
-    train_env: envs.VecEnv
-    state: Any  # the initial train state
-    chunk: Callable[[Any], tuple[Any, dict]]
-    evaluate: Callable[[Any, int], Any]  # -> run.evaluation.EvalResult of numpy arrays [K, episodes]
-    split: Callable[[Any], list[Any]]
-    join: Callable[[list[Any]], Any]
-    compile_s: float
-    start_line: str  # what the log's first line says of the program
-    summary: dict  # fields every point's summary.json gets from the program
-    begin_episodes: Callable[[Any, int], Any] | None = None
-
-
-def single_program(cfg: DictConfig, plan: RunPlan) -> Program:
-    """The program of one run: its agent's init, chunk and evaluator, compiled ahead of time, unbatched."""
-    # spread: with several CPU devices (the CLI makes one per core) the physics is split over them (envs/sharding.py).
-    train_env = make_env(cfg, cfg.num_envs, spread=True)
-    eval_env = make_env(cfg, cfg.eval.episodes, spread=True)
-    agent = build_agent(plan, train_env)
-    init_key, eval_key = run_keys(cfg.seed)
-
-    def train_chunk(state):
-        return agent.train_chunk(state, plan.cycles_per_chunk)
-
-    def evaluate(params, key):
-        return make_evaluator(eval_env, agent.mean_action)(params, key)
-
-    state = jax.jit(agent.init)(init_key, plan.hyper)
-    compile_start = time.perf_counter()
-    shardings, place = {}, (lambda s: s)
-    if train_env.devices > 1:
-        # The physics is split over several devices: each chunk hands the state back laid out as it came in, so
-        # one compiled chunk takes every chunk's output (and the metrics come back whole).
-        layout = jax.tree.map(lambda x: x.sharding, state)
-        shardings = {"in_shardings": (layout,), "out_shardings": (layout, train_env.layout.whole)}
-        place = functools.partial(jax.device_put, device=layout)
-    compiled_chunk = jax.jit(train_chunk, donate_argnums=0, **shardings).lower(state).compile()
-    compiled_eval = jax.jit(evaluate).lower(state.actor_params, eval_key).compile()
-    begin = None
-    # A host simulator's state lives in its processes, outside the train state: its runs start fresh episodes at
-    # every evaluation boundary, so that a resumed run continues exactly as the uninterrupted one does.
-    if train_env.backend in envs.HOST_BACKENDS:
-        compiled_begin = jax.jit(agent.begin_episodes, donate_argnums=0).lower(state, init_key).compile()
-        begin = lambda state, chunk: compiled_begin(state, episodes_key(init_key, chunk))  # noqa: E731
-    compile_s = time.perf_counter() - compile_start
-
-    def chunk(state):
-        state, metrics = compiled_chunk(state)
-        return state, {k: np.asarray(v)[None] for k, v in jax.device_get(metrics).items()}
-
-    def evaluate_at(state, index):
-        result = jax.device_get(compiled_eval(state.actor_params, evaluation_key(eval_key, index)))
-        return jax.tree.map(lambda x: np.asarray(x)[None], result)
-
-    replay_ratio = plan.algo.updates_per_cycle / (plan.algo.vector_steps_per_cycle * train_env.num_envs)
-    split_note = f" split over {train_env.devices} cpu devices" if train_env.devices > 1 else ""
-    if train_env.time_scale > 1:
-        split_note += f" | control step {1000 * train_env.dt:.4g} ms (env.time_scale={train_env.time_scale})"
-    start_line = (
-        f"susacer_jax | devices {jax.devices()} | env {train_env.name} ({train_env.backend}, obs "
-        f"{train_env.obs_size}, act {train_env.action_size}) | algo {cfg.algo.name} | num_envs {train_env.num_envs}"
-        f"{split_note} | {plan.env_steps} env steps | replay ratio {replay_ratio:g} updates/env step "
-        f"({plan.algo.updates_per_cycle} per {plan.algo.vector_steps_per_cycle} vector steps) | "
-        # A split run's replay buffer is split by environment as the physics is (algos/off_policy.split_by_env).
-        + buffer_note(state, f" split over {train_env.devices} devices" if train_env.devices > 1 else "")
-        + f"compile {compile_s:.1f} s"
-    )
-    return Program(plan=plan, train_env=train_env, state=state, chunk=chunk, evaluate=evaluate_at,
-                   split=lambda state: [state], join=lambda states: place(states[0]), compile_s=compile_s,
-                   start_line=start_line, summary={"devices": train_env.devices}, begin_episodes=begin)
 
 
 def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print,
@@ -132,8 +45,7 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike, log=print,
     """
     start = time.perf_counter()
     plan = plan_run(cfg)  # every config check, before building anything
-    checkpoint.settings(cfg)
-    if cfg.get("resume"):
+    if plan.resume:
         trained = checkpoint.trained_steps(run_dir)
         if plan.env_steps <= trained:  # a smaller budget must not rewrite the run's records
             log(nothing_to_train(run_dir, trained, plan.env_steps))
@@ -149,6 +61,40 @@ def nothing_to_train(run_dir: str | os.PathLike, trained: int, budget: int) -> s
             "the run folder is left as it is (give a larger total_timesteps to extend it)")
 
 
+@dataclasses.dataclass
+class LoopState:
+    """What the loop knows between chunks, besides the train state: the run folders and their loggers, the
+    points still training, the clock a checkpoint saves (``clock``: chunk, train_s, eval_s, wall_s) and the code
+    and CPU that make the numbers."""
+
+    program: Program
+    state: Any  # the program's train state
+    folders: list[RunFolder]
+    run_logs: list[RunLogger]
+    clock: dict  # chunk (the last one done), train_s, eval_s, wall_s: saved with every checkpoint
+    code: str
+    cpu: str
+    start: float  # perf_counter at the start of this process's part of the run
+    wall_before: float  # wall time of the processes before this one (a resumed run)
+    train_before: float  # train_s of the processes before this one
+    first_chunk: int  # the first chunk this process trains
+    resumed: bool
+    last_saved: int | None  # the chunk of the newest checkpoint
+    live: set[int]  # points still training (a diverged one drops out)
+
+    @property
+    def plan(self) -> RunPlan:
+        return self.program.plan
+
+    @property
+    def single(self) -> bool:
+        return len(self.folders) == 1
+
+    @property
+    def start_step(self) -> int:
+        return (self.first_chunk - 1) * self.plan.steps_per_chunk
+
+
 def run_program(program: Program, cfgs: Sequence[DictConfig], run_dirs: Sequence[str | os.PathLike], log=print,
                 progress_fn: Callable[[int, dict], None] | None = None, on_diverged: Callable | None = None,
                 start: float | None = None) -> list[dict | None]:
@@ -159,141 +105,191 @@ def run_program(program: Program, cfgs: Sequence[DictConfig], run_dirs: Sequence
     A point whose losses or parameters stop being finite raises TrainingDiverged when the program has one point;
     with several, ``on_diverged(i, error)`` is told and the others go on. The evaluations, metrics, checkpoints,
     TensorBoard events and summary of a point are those of a single run (a sweep point's folder can be resumed,
-    evaluated and rendered as one).
+    evaluated and rendered as one). The settings come from ``program.plan``; ``cfgs`` are what each run folder
+    records (config.yaml).
     """
-    start = time.perf_counter() if start is None else start
-    plan, state = program.plan, program.state
-    cfg = cfgs[0]  # the settings all points share (everything but their swept numbers)
-    ckpt_settings = checkpoint.settings(cfg)
-    single = len(cfgs) == 1
+    loop = open_loop(program, cfgs, run_dirs, log, time.perf_counter() if start is None else start)
+    plan = program.plan
+    try:
+        if not loop.resumed:
+            first = evaluate_points(loop, 0, 0)
+            for i, row in first.items():
+                loop.run_logs[i].evaluation(0, row)
+            if progress_fn is not None:
+                progress_fn(0, first[0])
+        for chunk in range(loop.first_chunk, plan.num_chunks + 1):
+            metrics_rows = train_chunk(loop, chunk, on_diverged)
+            if not loop.live:
+                break
+            step = chunk * plan.steps_per_chunk
+            evaluations = evaluate_points(loop, chunk, step)
+            if program.begin_episodes is not None:
+                loop.state = program.begin_episodes(loop.state, chunk)
+            if checkpoint_due(loop, chunk):
+                save_checkpoints(loop, chunk)
+                if stop_due(loop, chunk):
+                    return stop(loop, step, log)
+            log_progress(loop, step, evaluations, metrics_rows, log, progress_fn)
+        if loop.first_chunk > plan.num_chunks:
+            log(f"nothing to train: the run already has {loop.start_step} env steps (pass total_timesteps=N with a "
+                "larger N to extend it)")
+        if plan.checkpoint.enabled and loop.last_saved != plan.num_chunks and loop.live:
+            save_checkpoints(loop, plan.num_chunks)
+    except BaseException:
+        for run_log in loop.run_logs:  # quietly: a full disk already raised, and its error names the file
+            run_log.close(quiet=True)
+        raise
+    return finish(loop, log)
+
+
+def open_loop(program: Program, cfgs: Sequence[DictConfig], run_dirs: Sequence[str | os.PathLike], log,
+              start: float) -> LoopState:
+    """The run folders opened (and, on a resume, set back to the newest checkpoint, with its train state), the
+    log's first line written, and the loggers started."""
+    plan = program.plan
     folders = [RunFolder(d, resolved_config(c, program.train_env.backend), program.train_env.dt)
                for c, d in zip(cfgs, run_dirs, strict=True)]
-    restored = _restored(cfgs, folders, log)
+    restored = _restored(plan, folders, log)
+    state = program.state
     # The code and CPU that make this run's numbers, read now: a commit while it trains must not be what its summary
     # names.
     code, cpu = code_version(), cpu_description()
-    loop = {"chunk": 0, "train_s": 0.0, "eval_s": 0.0, "wall_s": 0.0}
+    clock = {"chunk": 0, "train_s": 0.0, "eval_s": 0.0, "wall_s": 0.0}
     if restored is not None:
         # After compiling: restored arrays are committed to their device, which would lower to another program
         # (a compile-cache miss); the compiled one takes them as they are.
         fresh = program.split(state)
         state = program.join([resume_state(r, f, folder) for r, f, folder in zip(restored, fresh, folders,
                                                                                  strict=True)])
-        loop = {k: restored[0].loop[k] for k in loop}
+        clock = {k: restored[0].loop[k] for k in clock}
         code = resumed_code(restored[0].loop.get("code"), code)
         cpu = resumed_code(restored[0].loop.get("cpu"), cpu)
         if program.begin_episodes is not None:  # the same fresh episodes as the uninterrupted run began here
-            state = program.begin_episodes(state, loop["chunk"])
+            state = program.begin_episodes(state, clock["chunk"])
         for r, folder in zip(restored, folders, strict=True):
-            log(f"resuming {folder.path} from {r.path.name} (step {r.step}, evaluation {loop['chunk']})")
+            log(f"resuming {folder.path} from {r.path.name} (step {r.step}, evaluation {clock['chunk']})")
+    single = len(folders) == 1
     log(program.start_line + (f" | run dir {folders[0].path}" if single else ""))
-    first_chunk = loop["chunk"] + 1
+    first_chunk = clock["chunk"] + 1
     for folder in folders:
         if first_chunk <= plan.num_chunks:  # a run extended past its old budget has no summary until it ends again
             (folder.path / "summary.json").unlink(missing_ok=True)
     start_step = (first_chunk - 1) * plan.steps_per_chunk
     # One console per program: a single run's progress, or (for several points) a line per chunk from the loop.
-    run_logs = [RunLogger(c.logger, f.path, plan.env_steps, start_step=start_step, log=log if single else _quiet)
-                for c, f in zip(cfgs, folders, strict=True)]
-    wall_before = loop["wall_s"]  # wall time of the processes before this one (resumed runs)
-    last_saved = loop["chunk"] if restored is not None else None
-    live = set(range(len(cfgs)))
+    run_logs = [RunLogger(plan.logger, f.path, plan.env_steps, start_step=start_step, log=log if single else _quiet)
+                for f in folders]
+    return LoopState(program=program, state=state, folders=folders, run_logs=run_logs, clock=clock, code=code,
+                     cpu=cpu, start=start, wall_before=clock["wall_s"], train_before=clock["train_s"],
+                     first_chunk=first_chunk, resumed=restored is not None,
+                     last_saved=clock["chunk"] if restored is not None else None, live=set(range(len(folders))))
 
-    def run_evaluation(index: int, step: int) -> dict[int, dict]:
-        eval_start = time.perf_counter()
-        result = program.evaluate(state, index)
-        loop["eval_s"] += time.perf_counter() - eval_start
-        return {i: folders[i].add_evaluation(step, result.returns[i], result.lengths[i],
-                                             {k: v[i] for k, v in result.info.items()}) for i in sorted(live)}
 
-    def save_checkpoint(chunk: int) -> None:
-        nonlocal last_saved
-        loop.update(chunk=chunk, wall_s=wall_before + time.perf_counter() - start)
-        for i, point_state in enumerate(program.split(state)):
-            if i in live:
-                checkpoint.save(folders[i].path, chunk * plan.steps_per_chunk, point_state,
-                                {**loop, "code": code, "cpu": cpu, "evaluations": folders[i].evaluations,
-                                 "metrics": folders[i].metrics},
-                                ckpt_settings)
-        last_saved = chunk
+def evaluate_points(loop: LoopState, index: int, step: int) -> dict[int, dict]:
+    """Evaluation ``index`` (0: before training) at env step ``step``: each live point's row of evaluations.csv."""
+    eval_start = time.perf_counter()
+    result = loop.program.evaluate(loop.state, index)
+    loop.clock["eval_s"] += time.perf_counter() - eval_start
+    return {i: loop.folders[i].add_evaluation(step, result.returns[i], result.lengths[i],
+                                              {k: v[i] for k, v in result.info.items()}) for i in sorted(loop.live)}
 
-    try:
-        if restored is None:
-            first = run_evaluation(0, 0)
-            for i, row in first.items():
-                run_logs[i].evaluation(0, row)
-            if progress_fn is not None:
-                progress_fn(0, first[0])
-        for chunk in range(first_chunk, plan.num_chunks + 1):
-            chunk_start = time.perf_counter()
-            state, metrics = program.chunk(state)
-            loop["train_s"] += time.perf_counter() - chunk_start
-            step = chunk * plan.steps_per_chunk
-            metrics_rows = {}
-            for i in sorted(live):
-                point_metrics = {k: float(v[i]) for k, v in metrics.items()}
-                try:
-                    check_finite(point_metrics, step, folders[i].path)
-                except TrainingDiverged as error:
-                    if single:
-                        raise
-                    live.discard(i)
-                    on_diverged(i, error)
-                    continue
-                metrics_rows[i] = folders[i].add_metrics(step, point_metrics, wall_s=wall_before + time.perf_counter()
-                                                         - start, train_s=loop["train_s"])
-            if not live:
-                break
-            evaluations = run_evaluation(chunk, step)
-            if program.begin_episodes is not None:
-                state = program.begin_episodes(state, chunk)
-            if ckpt_settings.enabled and (chunk % ckpt_settings.every == 0 or chunk == plan.num_chunks):
-                save_checkpoint(chunk)
-                if (ckpt_settings.stop_after is not None and chunk < plan.num_chunks
-                        and time.perf_counter() - start >= ckpt_settings.stop_after):
-                    for run_log in run_logs:
-                        run_log.close()
-                    where = f"resume={folders[0].path}" if single else "resume=RUN_DIR, for each point,"
-                    log(f"stopped at step {step} of {plan.env_steps} (checkpoint.stop_after="
-                        f"{cfg.checkpoint.stop_after}); {where} continues the run")
-                    return [{"stopped_at": step, "env_steps": plan.env_steps} for _ in cfgs]
-            done_here = step - start_step
-            train_here = loop["train_s"] - (restored[0].loop["train_s"] if restored is not None else 0.0)
-            eta = (plan.env_steps - step) * (time.perf_counter() - start - program.compile_s) / done_here
-            updates = int(jax.device_get(state.updates))
-            for i in sorted(live):
-                run_logs[i].evaluation(step, evaluations[i], metrics_rows[i], steps_per_s=done_here / train_here,
-                                       eta_s=eta, updates=updates)
-            if not single and cfg.logger.progress:
-                log(sweep_line(step, plan.env_steps, len(live) * done_here / train_here, eta,
-                               [evaluations[i] for i in sorted(live)]))
-            if progress_fn is not None:
-                progress_fn(step, {**metrics_rows[0], **evaluations[0]})
-        if first_chunk > plan.num_chunks:
-            log(f"nothing to train: the run already has {start_step} env steps (pass total_timesteps=N with a "
-                "larger N to extend it)")
-        if ckpt_settings.enabled and last_saved != plan.num_chunks and live:
-            save_checkpoint(plan.num_chunks)
-    except BaseException:
-        for run_log in run_logs:  # quietly: a full disk already raised, and its error names the file
-            run_log.close(quiet=True)
-        raise
-    for run_log in run_logs:
+
+def train_chunk(loop: LoopState, chunk: int, on_diverged: Callable | None) -> dict[int, dict]:
+    """Train chunk ``chunk`` and check each live point's metrics: its rows of metrics.csv. A point that diverged
+    raises TrainingDiverged (one point) or drops out, told to ``on_diverged(i, error)``."""
+    chunk_start = time.perf_counter()
+    loop.state, metrics = loop.program.chunk(loop.state)
+    loop.clock["train_s"] += time.perf_counter() - chunk_start
+    step = chunk * loop.plan.steps_per_chunk
+    rows = {}
+    for i in sorted(loop.live):
+        point_metrics = {k: float(v[i]) for k, v in metrics.items()}
+        try:
+            check_finite(point_metrics, step, loop.folders[i].path)
+        except TrainingDiverged as error:
+            if loop.single:
+                raise
+            loop.live.discard(i)
+            on_diverged(i, error)
+            continue
+        rows[i] = loop.folders[i].add_metrics(step, point_metrics, wall_s=loop.wall_before + time.perf_counter()
+                                              - loop.start, train_s=loop.clock["train_s"])
+    return rows
+
+
+def checkpoint_due(loop: LoopState, chunk: int) -> bool:
+    """Whether a checkpoint is written after ``chunk``: every ``checkpoint.every`` chunks, and after the last."""
+    settings = loop.plan.checkpoint
+    return settings.enabled and (chunk % settings.every == 0 or chunk == loop.plan.num_chunks)
+
+
+def save_checkpoints(loop: LoopState, chunk: int) -> None:
+    """Each live point's checkpoint after ``chunk``, with the clock, provenance and the rows written so far."""
+    loop.clock.update(chunk=chunk, wall_s=loop.wall_before + time.perf_counter() - loop.start)
+    for i, point_state in enumerate(loop.program.split(loop.state)):
+        if i in loop.live:
+            folder = loop.folders[i]
+            checkpoint.save(folder.path, chunk * loop.plan.steps_per_chunk, point_state,
+                            {**loop.clock, "code": loop.code, "cpu": loop.cpu, "evaluations": folder.evaluations,
+                             "metrics": folder.metrics},
+                            loop.plan.checkpoint)
+    loop.last_saved = chunk
+
+
+def stop_due(loop: LoopState, chunk: int) -> bool:
+    """Whether ``checkpoint.stop_after`` ends this process at the checkpoint just written (never at the last)."""
+    stop_after = loop.plan.checkpoint.stop_after
+    return (stop_after is not None and chunk < loop.plan.num_chunks
+            and time.perf_counter() - loop.start >= stop_after)
+
+
+def stop(loop: LoopState, step: int, log) -> list[dict]:
+    """Close the loggers and say how the run continues; each point's ``{"stopped_at": step, "env_steps": ...}``."""
+    for run_log in loop.run_logs:
         run_log.close()
+    where = f"resume={loop.folders[0].path}" if loop.single else "resume=RUN_DIR, for each point,"
+    log(f"stopped at step {step} of {loop.plan.env_steps} (checkpoint.stop_after="
+        f"{loop.plan.checkpoint.stop_after:g} s); {where} continues the run")
+    return [{"stopped_at": step, "env_steps": loop.plan.env_steps} for _ in loop.folders]
 
+
+def log_progress(loop: LoopState, step: int, evaluations: dict[int, dict], metrics_rows: dict[int, dict], log,
+                 progress_fn: Callable | None) -> None:
+    """The chunk's console lines and TensorBoard scalars (rate and ETA over this process's part of the run), and
+    ``progress_fn``."""
+    plan = loop.plan
+    done_here = step - loop.start_step
+    train_here = loop.clock["train_s"] - loop.train_before
+    eta = (plan.env_steps - step) * (time.perf_counter() - loop.start - loop.program.compile_s) / done_here
+    updates = int(jax.device_get(loop.state.updates))
+    for i in sorted(loop.live):
+        loop.run_logs[i].evaluation(step, evaluations[i], metrics_rows[i], steps_per_s=done_here / train_here,
+                                    eta_s=eta, updates=updates)
+    if not loop.single and plan.logger.progress:
+        log(sweep_line(step, plan.env_steps, len(loop.live) * done_here / train_here, eta,
+                       [evaluations[i] for i in sorted(loop.live)]))
+    if progress_fn is not None:
+        progress_fn(step, {**metrics_rows[0], **evaluations[0]})
+
+
+def finish(loop: LoopState, log) -> list[dict | None]:
+    """Close the loggers and write each live point's summary.json; the summaries (None for a diverged point)."""
+    for run_log in loop.run_logs:
+        run_log.close()
+    plan = loop.plan
+    train_s = loop.clock["train_s"]
     common = {
         "env_steps": plan.env_steps,
-        "updates": int(jax.device_get(state.updates)),
-        "wall_s": wall_before + time.perf_counter() - start,
-        "compile_s": program.compile_s,
-        "train_s": loop["train_s"],
-        "eval_s": loop["eval_s"],
-        "env_steps_per_s": plan.env_steps / loop["train_s"] if loop["train_s"] else math.nan,
-        **program.summary,
-        **provenance(code, cpu),
+        "updates": int(jax.device_get(loop.state.updates)),
+        "wall_s": loop.wall_before + time.perf_counter() - loop.start,
+        "compile_s": loop.program.compile_s,
+        "train_s": train_s,
+        "eval_s": loop.clock["eval_s"],
+        "env_steps_per_s": plan.env_steps / train_s if train_s else math.nan,
+        **loop.program.summary,
+        **provenance(loop.code, loop.cpu),
     }
-    summaries = [folders[i].finish(**common) if i in live else None for i in range(len(cfgs))]
-    if single:
+    summaries = [folder.finish(**common) if i in loop.live else None for i, folder in enumerate(loop.folders)]
+    if loop.single:
         summary = summaries[0]
         log(f"done | final return {summary['final_return']:.2f} | AULC {summary['aulc']:.2f} | "
             f"{summary['env_steps_per_s']:.0f} env steps/s | wall {format_duration(summary['wall_s'])}")
@@ -304,10 +300,10 @@ def _quiet(*_: Any) -> None:
     pass
 
 
-def _restored(cfgs: Sequence[DictConfig], folders: Sequence[RunFolder], log) -> list[checkpoint.Checkpoint] | None:
+def _restored(plan: RunPlan, folders: Sequence[RunFolder], log) -> list[checkpoint.Checkpoint] | None:
     """Each point's newest valid checkpoint when the points resume (``resume``), or None to start from the
     beginning. Several points resume only together, from checkpoints at one step."""
-    if not cfgs[0].get("resume"):
+    if not plan.resume:
         return None
     restored = [checkpoint.latest_valid(f.path, log) for f in folders]
     if any(r is None for r in restored):
@@ -318,22 +314,6 @@ def _restored(cfgs: Sequence[DictConfig], folders: Sequence[RunFolder], log) -> 
         raise checkpoint.CheckpointError("resume: the points' newest checkpoints are at different steps "
                                          f"({', '.join(str(r.step) for r in restored)}); resume each on its own")
     return restored
-
-
-def evaluation_key(eval_key: jax.Array, index: int) -> jax.Array:
-    """The key of evaluation ``index`` (0 = before training) of a run whose evaluation key is ``eval_key``."""
-    return jax.random.fold_in(eval_key, index)
-
-
-def run_keys(seed: int) -> tuple[jax.Array, jax.Array]:
-    """(init key, evaluation key) of a run with ``seed``."""
-    init_key, eval_key = jax.random.split(jax.random.PRNGKey(seed))
-    return init_key, eval_key
-
-
-def episodes_key(init_key: jax.Array, chunk: int) -> jax.Array:
-    """The key of the fresh episodes a host-simulator run begins after chunk ``chunk`` (agent.begin_episodes)."""
-    return jax.random.fold_in(init_key, chunk)
 
 
 def resume_state(restored: checkpoint.Checkpoint, fresh: Any, folder: "RunFolder") -> Any:

@@ -20,11 +20,14 @@ from susacer_jax import time_scale
 from susacer_jax.algos import lookup
 from susacer_jax.config import ConfigError, number, value_at
 from susacer_jax.core import replay
+from susacer_jax.run import checkpoint
+from susacer_jax.run.checkpoint import CheckpointSettings
 
 
 @dataclasses.dataclass(frozen=True)
 class RunPlan:
-    """What the trainer derives from a config: the static shapes, the swept numbers and the loop's step counts."""
+    """What the trainer derives from a config: the static shapes, the swept numbers, the loop's step counts and
+    every other setting the loop reads (so that it reads no config)."""
 
     algo_name: str  # its key in susacer_jax.algos.REGISTRY
     algo: Any  # the algorithm's static config (has vector_steps_per_cycle and updates_per_cycle)
@@ -33,6 +36,12 @@ class RunPlan:
     cycles_per_chunk: int
     num_chunks: int
     env_steps: int  # total environment steps that will run (total_timesteps rounded up to whole chunks)
+    seed: int
+    num_envs: int  # training environments
+    eval_episodes: int  # evaluation episodes (one environment each)
+    checkpoint: CheckpointSettings  # checkpoint.*, checked
+    logger: Any  # logger.*: what RunLogger writes (console, TensorBoard)
+    resume: bool  # continue from the run folder's newest valid checkpoint
 
 
 def plan_run(cfg: Any) -> RunPlan:
@@ -49,9 +58,9 @@ def _plan(cfg: Any) -> RunPlan:
     algorithm = lookup(value_at(cfg, "algo.name"))
     num_envs = number(cfg, "num_envs", integer=True, low=1)
     total_timesteps = number(cfg, "total_timesteps", integer=True, low=1)
-    number(cfg, "seed", integer=True, low=0)
+    seed = int(number(cfg, "seed", integer=True, low=0))
     eval_interval = number(cfg, "eval.interval", integer=True, low=1)
-    number(cfg, "eval.episodes", integer=True, low=1)
+    eval_episodes = int(number(cfg, "eval.episodes", integer=True, low=1))
     algo, hyper = algorithm.plan(cfg, num_envs)
     steps_per_cycle = num_envs * algo.vector_steps_per_cycle
     cycles_per_chunk = math.ceil(eval_interval / steps_per_cycle)
@@ -65,6 +74,12 @@ def _plan(cfg: Any) -> RunPlan:
         cycles_per_chunk=cycles_per_chunk,
         num_chunks=num_chunks,
         env_steps=num_chunks * steps_per_chunk,
+        seed=seed,
+        num_envs=num_envs,
+        eval_episodes=eval_episodes,
+        checkpoint=checkpoint.settings(cfg),
+        logger=cfg.get("logger"),
+        resume=bool(cfg.get("resume")),
     )
 
 

@@ -15,8 +15,8 @@ from susacer_jax.files import write_atomic
 from susacer_jax.run import checkpoint
 from susacer_jax.run.checkpoint import CheckpointError
 from susacer_jax.run.evaluation import make_evaluator
-from susacer_jax.run.loop import evaluation_key, run_keys
 from susacer_jax.run.plan import build_agent, make_env, plan_run
+from susacer_jax.run.programs import evaluation_key, run_keys
 
 
 class Policy(NamedTuple):
