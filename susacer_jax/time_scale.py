@@ -10,9 +10,11 @@ config the trainer runs with at that k (``scaled_config``):
   ``algo.buffer_size`` times k, so budgets and intervals count control steps of the env's own step (the same
   simulated time) and the buffer holds as many seconds of experience;
 - ``keep_in_seconds.schedule``: the sustain schedule's ``algo.e0`` and ``algo.te`` times k, so a hold lasts as long
-  in seconds. E_0 = 1 (ACER, SAC: no sustain) stays 1: a baseline without sustain stays one at every k;
-- ``keep_in_seconds.horizon``: ``algo.n`` (SusACER's trajectories and hold limit), ``algo.hold_limit`` (SusSAC) and
-  ``algo.horizon`` (PPO's rollout) times k, so they span the same simulated time;
+  in seconds. E_0 = 1 (ACER, SAC: no sustain) stays 1: a baseline without sustain stays one at every k. ACERAC's
+  noise autocorrelation ``algo.alpha`` becomes alpha^(1/k), so its correlation time (alpha^j falls to 1/e after
+  j = -1 / ln(alpha) steps) lasts as long in seconds, as the authors' finer-control runs set it;
+- ``keep_in_seconds.horizon``: ``algo.n`` (SusACER's trajectories and hold limit, ACERAC's window),
+  ``algo.hold_limit`` (SusSAC) and ``algo.horizon`` (PPO's rollout) times k, so they span the same simulated time;
 - ``keep_in_seconds.updates``: ``algo.updates_per_step`` over k (PPO: ``algo.minibatch_size`` times k), so a run
   makes as many gradient steps per simulated second and its update cost does not grow with k.
 
@@ -38,6 +40,7 @@ SCALED: dict[str, tuple[str, ...]] = {
 }
 DIVIDED = {"updates": ("algo.updates_per_step",)}
 ROOTS = ("algo.gamma", "algo.gae_lambda")  # raised to the power 1/k
+ROOTED = {"schedule": ("algo.alpha",)}  # raised to the power 1/k where the option is on
 
 
 def time_scale_of(cfg: Any) -> int:
@@ -90,6 +93,8 @@ def scaled_config(cfg: DictConfig) -> DictConfig:
                     _update(scaled, path, lambda value: value * k)
             for path in DIVIDED.get(option, ()):
                 _update(scaled, path, lambda value: value / k)
+            for path in ROOTED.get(option, ()):  # a negative alpha is left for the planner to reject
+                _update(scaled, path, lambda value: float(value) ** (1.0 / k) if value >= 0 else value)
     return scaled
 
 

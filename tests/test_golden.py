@@ -54,6 +54,8 @@ CASES = {
     "brax-ppo": [*_without_algo(BRAX), *PPO, "total_timesteps=256", "eval.interval=64"],
     **{f"pybullet-{algo}": [*PYBULLET, *overrides] for algo, overrides in OFF_POLICY.items()},
     "pybullet-ppo": [*_without_algo(PYBULLET), *PPO, "total_timesteps=256", "eval.interval=64"],
+    "brax-acerac": [*BRAX, "algo=acerac"],
+    "pybullet-acerac": [*PYBULLET, "algo=acerac"],
 }
 
 

@@ -20,7 +20,7 @@ To add an algorithm: write its module under ``susacer_jax/algos/`` and add one `
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
-from susacer_jax.algos import acer, ppo, sac
+from susacer_jax.algos import acer, acerac, ppo, sac
 from susacer_jax.config import ConfigError
 
 
@@ -55,3 +55,4 @@ register("acer", acer.plan_acer, acer.make_acer, acer.Hyper)
 register("sussac", sac.plan_sac, sac.make_sac, sac.Hyper)
 register("sac", sac.plan_sac, sac.make_sac, sac.Hyper)
 register("ppo", ppo.plan_ppo, ppo.make_ppo, ppo.Hyper)
+register("acerac", acerac.plan_acerac, acerac.make_acerac, acerac.Hyper)

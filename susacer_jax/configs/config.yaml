@@ -1,4 +1,4 @@
-# susacer_jax training config. Groups: env/ (which simulator model), algo/ (susacer, acer, sussac, sac, ppo), logger/,
+# susacer_jax training config. Groups: env/ (which simulator model), algo/ (susacer, acer, sussac, sac, ppo, acerac), logger/,
 # checkpoint/, experiment/ (the paper's protocol, which overrides the rest; protocol/ holds its per-algorithm settings).
 # Top-level keys are the common knobs.
 defaults:
@@ -28,8 +28,8 @@ eval:
 # always becomes gamma^(1/k). Each option true scales its settings by k, false leaves them as written.
 keep_in_seconds:
   budget: true          # total_timesteps, eval.interval, algo.learning_starts, algo.buffer_size x k
-  schedule: true        # the sustain schedule: algo.e0 (when > 1) and algo.te x k
-  horizon: true         # algo.n (SusACER), algo.hold_limit (SusSAC), algo.horizon (PPO) x k
+  schedule: true        # the sustain schedule: algo.e0 (when > 1) and algo.te x k; ACERAC's algo.alpha -> alpha^(1/k)
+  horizon: true         # algo.n (SusACER, ACERAC), algo.hold_limit (SusSAC), algo.horizon (PPO) x k
   updates: true         # algo.updates_per_step / k (PPO: algo.minibatch_size x k): updates per simulated second
 
 hydra:

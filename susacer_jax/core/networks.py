@@ -67,6 +67,18 @@ class Critic(nn.Module):
         return MLP(self.hidden_sizes, 1, self.activation, self.kernel_init, self.output_init)(obs)[..., 0]
 
 
+
+class ActionCritic(nn.Module):
+    """ACERAC's action value Q(s, u): (obs [..., obs_dim], u [..., action_dim]) -> [...], one MLP on the
+    concatenation [s, u] with normc kernels, as the authors' released code builds it."""
+
+    hidden_sizes: Sequence[int]
+    activation: str = "tanh"
+
+    @nn.compact
+    def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
+        return MLP(self.hidden_sizes, 1, self.activation)(jnp.concatenate([obs, action], axis=-1))[..., 0]
+
 # SAC's networks use Flax's LeCun-uniform kernels and zero biases (as Brax's SAC networks do), not normc.
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0  # std in [0.0067, 7.4]: bounded log-densities in float32
 

@@ -198,3 +198,52 @@ def sample_transitions(replay: ReplayState, key: jax.Array, batch_size: int) -> 
     as SAC samples: Transition leaves [batch, ...]. Requires size >= 1."""
     row, env = draw_positions(replay, key, batch_size, 1)
     return jax.tree.map(lambda buf: buf[row, env], replay.data)
+
+
+class Windows(NamedTuple):
+    """ACERAC's minibatch (:func:`sample_windows`): n-step windows with the step before each.
+
+    data: Transition leaves [batch, n, ...], the rows t .. t+n-1 of each window.
+    previous: Transition leaves [batch, ...], the row t-1 (meaningless where ``p`` is False).
+    length: [batch] int32, valid steps L (1 <= L <= n): cut at the first episode end at or after t.
+    p: [batch] bool, row t-1 is stored and belongs to the same episode as row t (it did not end an episode).
+    row, env: [batch] int32, the buffer indices of row t, to read arrays stored beside the buffer
+      (:func:`window_rows`).
+    """
+
+    data: Transition
+    previous: Transition
+    length: jax.Array
+    p: jax.Array
+    row: jax.Array
+    env: jax.Array
+
+
+def gather_windows(replay: ReplayState, row: jax.Array, env: jax.Array, n: int) -> Windows:
+    """The n-step windows starting at (row, env) (:func:`gather`), with the row before each and whether it is in the
+    same episode: it must be stored (row t is not the oldest stored row) and must not have ended an episode."""
+    capacity = replay.data.reward.shape[0]
+    windows = gather(replay, row, env, n)
+    previous_row = (row - 1) % capacity
+    previous = jax.tree.map(lambda buf: buf[previous_row, env], replay.data)
+    oldest = (replay.cursor - replay.size) % capacity
+    has_previous = (row - oldest) % capacity > 0
+    p = has_previous & ~(previous.terminated | previous.truncated)
+    return Windows(data=windows.data, previous=previous, length=windows.length, p=p, row=row, env=env)
+
+
+def sample_windows(replay: ReplayState, key: jax.Array, batch_size: int, n: int) -> Windows:
+    """``batch_size`` windows of up to n steps starting at positions drawn uniformly over every stored step whose
+    whole n-step window is stored (:func:`draw_positions`; every step is an agent step, ACERAC never sustains),
+    with the step before each (:func:`gather_windows`). Requires size >= n."""
+    row, env = draw_positions(replay, key, batch_size, n)
+    return gather_windows(replay, row, env, n)
+
+
+def window_rows(stored: jax.Array, row: jax.Array, env: jax.Array, n: int) -> tuple[jax.Array, jax.Array]:
+    """The window's rows of an array kept beside the buffer and written at its cursor ([capacity_per_env, num_envs,
+    ...], as a Transition field is): (rows t .. t+n-1 [batch, n, ...], row t-1 [batch, ...]) for windows starting at
+    (row, env) ([batch] each, from :class:`Windows`)."""
+    capacity = stored.shape[0]
+    rows = (row[:, None] + jnp.arange(n)[None, :]) % capacity
+    return stored[rows, env[:, None]], stored[(row - 1) % capacity, env]
