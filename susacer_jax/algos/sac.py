@@ -9,6 +9,14 @@ Plain SAC is SusSAC with E_0 = 1 (p = 1: a fresh draw every step), one code path
 the only cost is one uniform draw per environment step. SAC learns from single transitions (no importance weights),
 so sustained data needs no correction: Q(s, a) is learnt for whatever action was executed at s. Evaluation acts
 every step with the mean action tanh(mu(s)).
+
+Coloured exploration noise (``algo.noise_beta`` > 0; Eberhard et al., "Pink Noise Is All You Need", ICLR 2023): the
+standard normals of the tanh-Gaussian draw tanh(mu + sigma * eps) come from a per-environment 1/f**beta process
+(``core/coloured_noise.py``; 1 pink, 2 red) kept in ``ColouredTrainState.exploration``, with a fresh sequence of T =
+``noise_length`` steps (default: the env's episode length in env steps) at every episode start. Each step's noise
+is still (about) a standard normal, so the losses are unchanged: SAC needs no correction for it, as for sustained
+actions. SusSAC's sustain decision is unchanged (a candidate is drawn every step; holding replaces it). With
+noise_beta = 0 (the default) the state is the plain TrainState and the white path exactly the one without the option.
 """
 
 import dataclasses
@@ -21,10 +29,11 @@ import optax
 from envs import EnvState, VecEnv
 from susacer_jax.algos import off_policy
 from susacer_jax.algos.common import swept_arrays
-from susacer_jax.config import number, plan_networks, plan_replay, plan_schedule, value_at
-from susacer_jax.core import replay, sac_losses, sustain
+from susacer_jax.config import ConfigError, number, plan_networks, plan_replay, plan_schedule, value_at
+from susacer_jax.core import coloured_noise, replay, sac_losses, sustain
 from susacer_jax.core.distributions import tanh_gaussian, tanh_gaussian_sample
 from susacer_jax.core.networks import GaussianActor, TwinQ
+from susacer_jax.time_scale import time_scale_of
 
 
 @dataclasses.dataclass(frozen=True)
@@ -42,6 +51,13 @@ class SacConfig:
     init_alpha: float = 1.0
     target_entropy: float | None = None  # None: -action_dim (Haarnoja et al.); Brax's SAC uses -action_dim / 2
     adam_eps: float = 1e-8
+    # Coloured exploration noise (module docstring). noise_beta: the spectrum's exponent, 0 white (the plain path, no
+    # state), 1 pink, 2 red; static, it fixes the noise's amplitudes. noise_length: T, steps per sequence (None: the
+    # env's episode length, env.episode_length); noise_fmin: the low-frequency cutoff (0: 1 / T). Both are left at
+    # these defaults when noise_beta is 0, so a white run's static config does not depend on them.
+    noise_beta: float = 0.0
+    noise_length: int | None = None
+    noise_fmin: float = 0.0
 
 
 class Hyper(NamedTuple):
@@ -81,6 +97,21 @@ class TrainState(NamedTuple):
     hyper: Hyper
 
 
+# The train state of a run with coloured noise (noise_beta > 0): TrainState's fields, then ``exploration``, every
+# environment's coloured-noise process ([num_envs, T, action_dim] sequences, coloured_noise.ColouredNoiseState). A
+# white run keeps TrainState itself, with no such field, not even a None one: orbax restores a checkpoint only into
+# the tree it saved, so a field added to TrainState would stop every SAC checkpoint written before it from resuming.
+ColouredTrainState = NamedTuple(  # noqa: UP014  (TrainState's fields, not repeated by hand)
+    "ColouredTrainState",
+    [*TrainState.__annotations__.items(), ("exploration", coloured_noise.ColouredNoiseState)],
+)
+
+
+def exploration_of(state: Any) -> coloured_noise.ColouredNoiseState | None:
+    """A train state's coloured-noise process; None for a white run (a TrainState)."""
+    return getattr(state, "exploration", None)
+
+
 @dataclasses.dataclass(frozen=True)
 class Sac:
     """The SAC / SusSAC functions for one environment and one static config (closures over the networks)."""
@@ -97,6 +128,16 @@ class Sac:
             return self.config.target_entropy
         return -float(self.env.action_size)
 
+    @property
+    def coloured(self) -> bool:
+        """Whether the behaviour policy explores with coloured noise (noise_beta > 0; static)."""
+        return self.config.noise_beta > 0
+
+    @property
+    def noise_length(self) -> int:
+        """T of the coloured noise: ``noise_length``, or the env's episode length in its own (env) steps."""
+        return self.config.noise_length if self.config.noise_length is not None else int(self.env.episode_length)
+
     def new_action_probability(self, env_steps: jax.Array, hyper: Hyper) -> jax.Array:
         return sustain.new_action_probability(env_steps, hyper.e0, hyper.te)
 
@@ -105,14 +146,17 @@ class Sac:
         mean, _ = self.actor.apply(actor_params, obs)
         return jnp.tanh(mean)
 
-    def init(self, key: jax.Array, hyper: Hyper) -> TrainState:
+    def init(self, key: jax.Array, hyper: Hyper) -> TrainState | Any:
+        """A fresh train state: a TrainState, or with coloured noise a ColouredTrainState."""
         env_key, actor_key, critic_key, key = jax.random.split(key, 4)
         env_state = self.env.reset(env_key)
         num_envs, action_dim = self.env.num_envs, self.env.action_size
         actor_params = self.actor.init(actor_key, env_state.obs[:1])
         critic_params = self.critic.init(critic_key, env_state.obs[:1], jnp.zeros((1, action_dim)))
         log_alpha = jnp.log(jnp.asarray(self.config.init_alpha, jnp.float32))
-        return TrainState(
+        if self.coloured:  # a key of its own, split off only here: the white path's keys stay as they were
+            key, noise_key = jax.random.split(key)
+        state = TrainState(
             actor_params=actor_params,
             critic_params=critic_params,
             target_critic_params=critic_params,
@@ -129,13 +173,25 @@ class Sac:
             key=key,
             hyper=hyper,
         )
+        if not self.coloured:
+            return state
+        exploration = coloured_noise.init(noise_key, num_envs, action_dim, self.noise_length, self.config.noise_beta,
+                                          self.config.noise_fmin)
+        return ColouredTrainState(*state, exploration=exploration)
 
     def begin_episodes(self, state: TrainState, key: jax.Array) -> TrainState:
-        """Fresh episodes on every training environment (off_policy.begin_episodes)."""
+        """Fresh episodes on every training environment (off_policy.begin_episodes). The coloured noise needs
+        nothing here: the sustain state's episode starts give each environment a fresh sequence at its next step."""
         return off_policy.begin_episodes(self.env, state, key)
 
     def collect_step(self, state: TrainState) -> tuple[TrainState, dict]:
-        """One vector step: a tanh-Gaussian draw, sustained with probability 1 - p_t; env step; replay add."""
+        """One vector step: a tanh-Gaussian draw, sustained with probability 1 - p_t; env step; replay add.
+
+        With coloured noise, the draw's standard normals are the next step of each environment's coloured sequence
+        (a fresh one where ``state.sustain.episode_start``), advanced here on all environments with a key split off
+        the state's; ``off_policy.collect_step`` then hands each device of a split env its rows of it, as it does
+        with white noise. White noise (noise_beta = 0): drawn inside ``off_policy.collect_step``, no extra split.
+        """
 
         def policy(actor_params, obs, noise):
             mean, log_std = self.actor.apply(actor_params, obs)
@@ -144,7 +200,13 @@ class Sac:
             return candidate, lambda action: jnp.zeros(action.shape[:-1])
 
         p = self.new_action_probability(state.env_steps, state.hyper)
-        return off_policy.collect_step(self.env, state, policy, state.actor_params, p, self.config.hold_limit)
+        if not self.coloured:
+            return off_policy.collect_step(self.env, state, policy, state.actor_params, p, self.config.hold_limit)
+        key, noise_key = jax.random.split(state.key)
+        exploration, noise = coloured_noise.next(state.exploration, noise_key, state.sustain.episode_start)
+        state = state._replace(key=key, exploration=exploration)
+        return off_policy.collect_step(self.env, state, policy, state.actor_params, p, self.config.hold_limit,
+                                       noise=noise)
 
     def sample_minibatch(self, buffer: replay.ReplayState, key: jax.Array, batch_size: int) -> replay.Transition:
         """``batch_size`` single transitions drawn uniformly over the stored steps (``replay.sample_transitions``)."""
@@ -191,7 +253,8 @@ class Sac:
         """One gradient step of critics, actor and temperature (Adam), then the Polyak step of the targets."""
         key, sample_key, noise_key = jax.random.split(state.key, 3)
         critic_grads, actor_grads, alpha_grad, metrics = off_policy.minibatch_gradients(
-            self.env, state, self.config.batch_size, self.sample_minibatch, self.gradients, sample_key, noise_key
+            self.env, state._replace(exploration=None) if self.coloured else state,  # no gradient step reads it
+            self.config.batch_size, self.sample_minibatch, self.gradients, sample_key, noise_key
         )
         hyper = state.hyper
         critic_params, critic_opt_state = off_policy.adam_step(
@@ -258,6 +321,7 @@ def plan_sac(cfg: Any, num_envs: int) -> tuple[SacConfig, Hyper]:
     hold_limit = number(cfg, "algo.hold_limit", integer=True, low=1)
     init_alpha = number(cfg, "algo.init_alpha", low=0, low_open=True)
     target_entropy = None if value_at(cfg, "algo.target_entropy") is None else number(cfg, "algo.target_entropy")
+    noise = plan_noise(cfg)
     config = SacConfig(
         hidden_sizes=hidden_sizes,
         activation=activation,
@@ -266,5 +330,31 @@ def plan_sac(cfg: Any, num_envs: int) -> tuple[SacConfig, Hyper]:
         init_alpha=init_alpha,
         target_entropy=target_entropy,
         adam_eps=number(cfg, "algo.adam_eps", low=0, low_open=True),
+        **noise,
     )
     return config, hyper
+
+
+def plan_noise(cfg: Any) -> dict[str, Any]:
+    """algo.noise_beta, algo.noise_length and algo.noise_fmin checked (ConfigError naming the field), as SacConfig's
+    fields; each defaults where the config lacks it (a run folder from before them: white noise).
+
+    noise_length null is the episode length the env really has, in its env steps: env.episode_length counts control
+    steps of the env's own, and at env.time_scale=k the env's episodes are k times as many steps (``envs.make``),
+    so T = k x env.episode_length and a sequence still spans one episode. An explicit noise_length counts env steps
+    at the run's control step and is not scaled with k. All three are checked also with white noise, whose static
+    config keeps their defaults."""
+    beta = number(cfg, "algo.noise_beta", low=0, missing=0.0)
+    fmin = number(cfg, "algo.noise_fmin", low=0, high=0.5, missing=0.0)
+    given = value_at(cfg, "algo.noise_length") if "noise_length" in cfg.algo else None
+    if given is not None:
+        length = number(cfg, "algo.noise_length", integer=True, low=2)
+    else:
+        episode = number(cfg, "env.episode_length", integer=True, low=1)
+        length = episode * time_scale_of(cfg)
+        if length < 2:
+            raise ConfigError(f"algo.noise_length=null takes the episode length, {length} env steps, and coloured "
+                              "noise needs sequences of >= 2 steps: set algo.noise_length")
+    if beta == 0:
+        return {}
+    return {"noise_beta": beta, "noise_length": length, "noise_fmin": fmin}

@@ -21,3 +21,6 @@ reward_scale: 1.0       # rewards are multiplied by this in the critic target
 hidden_sizes: [256, 256]
 activation: relu
 adam_eps: 1.0e-8
+noise_beta: 0           # exploration noise colour, 1/f^beta (Eberhard et al. 2023): 0 white (SAC's), 1 pink, 2 red
+noise_length: null      # T, steps per coloured sequence (fresh at each episode start); null = the episode length
+noise_fmin: 0.0         # low-frequency cutoff in cycles per step (flat spectrum below it); 0 = 1/T
