@@ -50,7 +50,7 @@ from measure import interleaved_seconds, provenance, stopwatch, use_host_devices
 
 from envs import sharding
 from susacer_jax.algos.acer import AcerConfig, TrainState, make_acer, make_hyper
-from susacer_jax.algos.off_policy import split_by_env
+from susacer_jax.algos.parallel import keep_split
 from susacer_jax.core import replay as replay_lib
 from susacer_jax.core.sustain import init_sustain_state
 
@@ -161,7 +161,7 @@ def filled_state(agent, obs_dim: int, action_dim: int, rows: int = 20_000) -> Tr
     )
     if agent.env.layout is not None:  # the buffer split by environment, everything else whole on every device
         state = jax.device_put(state, agent.env.layout.whole)
-        state = state._replace(replay=split_by_env(agent.env, state.replay))
+        state = state._replace(replay=keep_split(agent.env, state.replay))
     return state
 
 

@@ -10,7 +10,8 @@ The files are kept per CPU profile, ``tests/golden/<profile>/<case>/``: the vect
 program rounds differently in its last digits on an AVX2 and an AVX-512 machine (relative differences of 1e-7 to
 3e-5 in the losses, which a tiny run carries into its evaluations). On a CPU of a profile with no files yet, write
 them from a clean checkout of the last commit whose goldens passed on another profile (``git worktree add``), never
-from a working tree with changes: so they are the same program's numbers.
+from a working tree with changes: so they are the same program's numbers. A case added later, whose files exist on
+other profiles only, is skipped on this one until they are written here: its numbers on this CPU are not known.
 """
 
 import csv
@@ -66,9 +67,14 @@ def _rows(path: Path) -> list[dict]:
 
 @pytest.mark.parametrize("case", list(CASES))
 def test_a_tiny_run_writes_its_golden_files(case, tmp_path):
+    golden = GOLDEN / case
+    if not WRITE and GOLDEN.is_dir() and not golden.is_dir():
+        # A case added since this profile's files were written: its numbers on this CPU are not known yet.
+        elsewhere = sorted(p.name for p in GOLDEN_ROOT.iterdir() if (p / case).is_dir())
+        pytest.skip(f"{case}: golden files stored for {', '.join(elsewhere) or 'no profile'} only; write this "
+                    f"profile's ({PROFILE}) from a clean checkout (this module's docstring)")
     run_dir = tmp_path / case
     train(compose_config(*CASES[case], "checkpoint.every=0"), run_dir, log=lambda *_: None)
-    golden = GOLDEN / case
     if WRITE:
         golden.mkdir(parents=True, exist_ok=True)
         shutil.copy(run_dir / "evaluations.csv", golden / "evaluations.csv")

@@ -32,6 +32,19 @@ def children_pids() -> set[int]:
     return {p.pid for p in psutil.Process().children(recursive=True)}
 
 
+def worker_pids() -> set[int]:
+    """This process's host-env workers (their command line boots host_env.py); other children, which another test
+    of the same pytest worker may start or leave behind meanwhile, are not counted."""
+    pids = set()
+    for child in psutil.Process().children(recursive=True):
+        try:
+            if any("_susacer_host_env_worker" in part for part in child.cmdline()):
+                pids.add(child.pid)
+        except psutil.Error:  # gone, or a zombie: not a running worker
+            pass
+    return pids
+
+
 def assert_gone(pids: list[int]) -> None:
     assert pids
     alive = [pid for pid in pids if psutil.pid_exists(pid) and psutil.Process(pid).status() != psutil.STATUS_ZOMBIE]
@@ -77,13 +90,13 @@ def make():
     ],
 )
 def test_bad_input_is_one_line_value_error_and_starts_nothing(call, field):
-    before = children_pids()
+    before = worker_pids()
     with pytest.raises(ValueError) as error:
         call()
     message = str(error.value)
     assert "\n" not in message
     assert message.startswith(f"env.{field}=")
-    assert children_pids() == before
+    assert worker_pids() == before
 
 
 def test_backend_tables():

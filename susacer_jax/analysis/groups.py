@@ -42,7 +42,7 @@ PYBULLET_IDS = {
     "hopper": "HopperBulletEnv-v0",
     "walker2d": "Walker2DBulletEnv-v0",
 }
-ALGO_ORDER = ("susacer", "acer", "sussac", "sac", "ppo")
+ALGO_ORDER = ("susacer", "acer", "acerac", "sussac", "sac", "ppo")
 TABLE_COLUMNS = (
     "env",
     "backend",
