@@ -61,6 +61,29 @@ import envs
 from envs import brax_env, sharding
 
 NUM_ENVS = 64
+
+
+# Reset strategies measured against training's (brax_env.POOL, "pool"); tests/test_envs.py checks that all three
+# give the same trajectories. "cond": compute the batched reset only on steps where some env ended (a real lax.cond
+# at the batch level; inside a vmap it would turn into a select and always run). "where": always compute the reset
+# and select it per env. On a CPU "cond" was never slower than "where", even when every env ends at every step;
+# on a GPU, XLA may read the predicate back to the host to pick the branch, so "where" may win there.
+def _no_pool(slot_keys, next_starts):
+    return None
+
+
+def _cond_step(ended, stepped, state, next_starts):
+    physics = jax.lax.cond(jnp.any(ended), lambda p: brax_env.select_envs(ended, next_starts(state.key), p),
+                           lambda p: p, stepped)
+    return physics, None
+
+
+def _where_step(ended, stepped, state, next_starts):
+    return brax_env.select_envs(ended, next_starts(state.key), stepped), None
+
+
+RESTARTS = {"pool": brax_env.POOL, "cond": brax_env.Restart(_no_pool, _cond_step),
+            "where": brax_env.Restart(_no_pool, _where_step)}
 BENCH_ENVS = ("ant", "halfcheetah", "hopper", "walker2d")
 
 
@@ -85,11 +108,17 @@ def rollout(step, num_envs: int, action_size: int, steps: int, rows=lambda actio
     return run
 
 
+def bare_step(name: str, backend: str):
+    """The backend's batched step alone: no clipping, no auto-reset, no bookkeeping (physics [n, ...], action
+    [n, act] -> physics): what the env layer above it costs is measured against it."""
+    return jax.vmap(brax_env.jitted_physics(name, backend)[1])
+
+
 def our_layer(name: str, backend: str, mode: str, steps: int, bare: bool = False):
     """(run(state, round) -> state, initial state) of our env with reset ``mode``, split over the devices; with
     ``bare``, its raw vmapped physics step instead (no episode handling, nothing gathered)."""
-    env = brax_env.make_vec_env(name, backend, NUM_ENVS, 1000, reset_mode=mode, spread=True)
-    step = env.raw_step if bare else (lambda state, action: env.step(state, action)[0])
+    env = brax_env.make_vec_env(name, backend, NUM_ENVS, 1000, spread=True, restart=RESTARTS[mode])
+    step = bare_step(name, backend) if bare else (lambda state, action: env.step(state, action)[0])
     run = jax.jit(rollout(step, NUM_ENVS, env.action_size, steps), donate_argnums=0)
     state = jax.jit(env.reset)(jax.random.PRNGKey(1))
     return (lambda state, r: run(state, jax.random.PRNGKey(r))), state.physics if bare else state
@@ -128,7 +157,7 @@ def layers(args) -> dict:
     if NUM_ENVS % devices:
         raise SystemExit(f"error: --host-devices={devices} must divide the {NUM_ENVS} environments")
     envs.enable_compilation_cache()
-    timed = {f"ours_{mode}": our_layer(args.env, args.backend, mode, args.steps) for mode in brax_env.RESET_MODES}
+    timed = {f"ours_{mode}": our_layer(args.env, args.backend, mode, args.steps) for mode in RESTARTS}
     timed["ours_pool_per_device"] = our_layer_per_device(args.env, args.backend, args.steps)
     timed["brax_training_wrap"] = brax_layer(args.env, args.backend, args.steps)
     timed["bare_step_no_reset"] = our_layer(args.env, args.backend, "pool", args.steps, bare=True)
@@ -147,7 +176,7 @@ def layers(args) -> dict:
     seconds = {k: np.array(v) for k, v in interleaved_seconds({k: timer(k) for k in timed}, args.rounds).items()}
     steps = NUM_ENVS * args.steps
     brax = seconds["brax_training_wrap"]
-    modes = (*brax_env.RESET_MODES, "pool_per_device")
+    modes = (*RESTARTS, "pool_per_device")
     return {"benchmark": "env_layer", **provenance(), "env": args.env, "backend": args.backend,
             "num_envs": NUM_ENVS, "steps": args.steps, "rounds": args.rounds, "host_devices": devices,
             "env_steps_per_s": {k: steps / v.min() for k, v in seconds.items()},
@@ -163,7 +192,7 @@ def layers(args) -> dict:
 def one_backend(name: str, backend: str, num_envs: int, steps: int, repeats: int, episode_length: int,
                 reset_mode: str) -> dict:
     t0 = time.perf_counter()
-    venv = brax_env.make_vec_env(name, backend, num_envs, episode_length, reset_mode=reset_mode)
+    venv = brax_env.make_vec_env(name, backend, num_envs, episode_length, restart=RESTARTS[reset_mode])
     construct_s = time.perf_counter() - t0
 
     zero_action = jnp.zeros((num_envs, venv.action_size), jnp.float32)
@@ -270,14 +299,15 @@ def collect(args) -> dict:
     collect_only = jax.jit(lambda s: collect_scan(s)[0])
     executed = jax.jit(collect_scan)(state)[1]  # [steps, num_envs, action_size]
     zero_action = jnp.zeros((env.num_envs, env.action_size))
+    raw_step = bare_step(env.name, env.backend)
 
     @jax.jit
     def raw(physics):
-        return jax.lax.scan(lambda p, action: (env.raw_step(p, action), None), physics, executed)[0]
+        return jax.lax.scan(lambda p, action: (raw_step(p, action), None), physics, executed)[0]
 
     @jax.jit
     def raw_zero(physics):
-        return jax.lax.scan(lambda p, _: (env.raw_step(p, zero_action), None), physics, None, length=args.steps)[0]
+        return jax.lax.scan(lambda p, _: (raw_step(p, zero_action), None), physics, None, length=args.steps)[0]
 
     @jax.jit
     def env_layer(env_state):
@@ -324,7 +354,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--steps", type=int, default=100, help="env steps per scanned rollout")
     p.add_argument("--repeats", type=int, default=5, help="timed rollouts after the compiling one")
     p.add_argument("--episode-length", type=int, default=1000, help="1 makes every step reset every env (worst case)")
-    p.add_argument("--reset-mode", default="cond", choices=brax_env.RESET_MODES)
+    p.add_argument("--reset-mode", default="cond", choices=list(RESTARTS))
 
     p = parts.add_parser("collect", help="SusACER's collection step against the raw Brax step")
     p.add_argument("--env", default="hopper")

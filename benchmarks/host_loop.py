@@ -20,7 +20,7 @@ cores.
 
 ``loop``: HopperBulletEnv-v0 with 1 and with 8 environments at the paper's replay ratio (one update of batch 256,
 n 4, per environment step):
-- raw: the host vector env stepping random actions in a plain Python loop (``VecEnv.raw_step``);
+- raw: the host vector env stepping random actions in a plain Python loop (``HostVecEnv.raw_step``);
 - update: one SusACER update at Hopper's shapes (``update.time_update``);
 - train: the real trainer (``experiment=paper_hopper``) in env steps/s over the chunks after learning started.
 overhead = train time per env step / (raw time per env step + update time) - 1 (target <= 0.2). With 1 env the
@@ -128,7 +128,7 @@ def host_rates(env_id: str, num_envs: int, steps: int, repeats: int, layout: tup
 
         def run_raw() -> None:
             for action in actions:
-                box[0] = venv.raw_step(box[0], action)
+                box[0] = venv.host.raw_step(box[0], action)
 
         raw = {**rate(num_envs, steps, timed(run_raw, repeats)), "build_s": round(build_s, 2)}
 
@@ -205,7 +205,7 @@ def raw_rate(num_envs: int, steps: int = 2000) -> float:
     actions = rng.uniform(-1, 1, (steps, num_envs, venv.action_size)).astype(np.float32)
     start = time.perf_counter()
     for t in range(steps):
-        physics = venv.raw_step(physics, actions[t])
+        physics = venv.host.raw_step(physics, actions[t])
     steps_per_s = steps * num_envs / (time.perf_counter() - start)
     host_env.close_all()
     return steps_per_s

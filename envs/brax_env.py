@@ -20,8 +20,6 @@ from envs import sharding
 from envs.core import BRAX_BACKENDS, EnvState, StepResult, VecEnv
 from envs.host_env import finer_physics
 
-RESET_MODES = ("pool", "cond", "where")
-
 
 @functools.cache
 def load_brax_env(name: str, backend: str, time_scale: int = 1) -> Any:
@@ -91,7 +89,7 @@ def _split_per_env(keys: jax.Array) -> tuple[jax.Array, jax.Array]:
     return pairs[:, 0], pairs[:, 1]
 
 
-def _select_envs(mask: jax.Array, if_true: Any, if_false: Any) -> Any:
+def select_envs(mask: jax.Array, if_true: Any, if_false: Any) -> Any:
     """Per-env choice between two batched pytrees. mask: [num_envs] bool; leaves [num_envs, ...]."""
 
     def select(a: jax.Array, b: jax.Array) -> jax.Array:
@@ -107,8 +105,43 @@ class ResetPool(NamedTuple):
     used: jax.Array  # [num_envs] bool
 
 
-def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, reset_mode: str = "pool",
-                 spread: bool = False, time_scale: int = 1) -> VecEnv:
+class Restart(NamedTuple):
+    """How ended episodes start again inside ``step``; ``next_starts(keys)`` gives each slot's next fresh start
+    (physics [n, ...]) from the slots' key chains (``EnvState.key``).
+
+    init(slot_keys [n], next_starts) -> what ``EnvState.reset_pool`` holds at a reset (None if nothing);
+    step(ended [n] bool, stepped physics, state, next_starts) -> (physics after the restarts, reset_pool).
+
+    Every strategy must give the same numbers: the j-th episode of slot i starts from the j-th start of that slot's
+    own chain, whenever it is computed. Training uses :data:`POOL`; benchmarks/env_layer.py measures others
+    against it and tests/test_envs.py checks that they agree.
+    """
+
+    init: Any
+    step: Any
+
+
+def _pool_init(slot_keys: jax.Array, next_starts: Any) -> ResetPool:
+    return ResetPool(physics=next_starts(slot_keys), used=jnp.zeros(slot_keys.shape[0], bool))
+
+
+def _pool_step(ended: jax.Array, stepped: Any, state: EnvState, next_starts: Any) -> tuple[Any, ResetPool]:
+    # Redraw before an ended env would take a start that another episode already used. Slots whose start is unused
+    # draw it again from the same key: the redraw changes no start, it only makes new ones.
+    pool = jax.lax.cond(jnp.any(ended & state.reset_pool.used), lambda p: _pool_init(state.key, next_starts),
+                        lambda p: p, state.reset_pool)
+    return select_envs(ended, pool.physics, stepped), pool._replace(used=pool.used | ended)
+
+
+# An ended env takes its slot's precomputed fresh start from EnvState.reset_pool, a select; the whole pool is
+# redrawn (one batched reset, under a batch-level lax.cond) only when a slot ends whose start was already taken.
+# The reset then runs about once per episode length instead of at every step where some env ended (over a PPO
+# hopper run the pool is redrawn at a small fraction of the vector steps; measured: docs/benchmarks.md).
+POOL = Restart(init=_pool_init, step=_pool_step)
+
+
+def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, spread: bool = False,
+                 time_scale: int = 1, restart: Restart = POOL) -> VecEnv:
     """Batched Brax env. Inputs are assumed validated by `envs.make`; episode_length counts env steps.
 
     time_scale: k > 1 steps the physics of a k times shorter control step (`load_brax_env`) and divides each
@@ -119,26 +152,12 @@ def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, re
     `share` is the same env for one device's num_envs / devices environments, for code that steps each device's
     environments on that device alone (`sharding.per_device`).
 
-    reset_mode: how ended episodes are reset inside `step`.
-      "pool":  (default) an ended env takes its slot's precomputed fresh start from `EnvState.reset_pool`, a
-               select; the whole pool is redrawn (one batched reset, under a batch-level `lax.cond`) only
-               when a slot ends whose start was already taken. Every episode still starts from its own fresh
-               random draw, but the reset runs about once per episode length instead of at every step where
-               some env ended (over a PPO hopper run the pool is redrawn at a small fraction of the vector
-               steps; measured: docs/benchmarks.md).
-      "cond":  compute the batched reset only on steps where some env ended (a real `lax.cond` at the
-               batch level; inside a vmap it would turn into a select and always run).
-      "where": always compute the reset and select it per env.
-    All three modes give the same numbers: the j-th episode of slot i starts from `reset` of the j-th key of that
-    slot's own chain (`EnvState.key`, advanced only when the slot's episode ends). A start does not depend on
-    when the pool was redrawn, so a split env whose devices redraw their own shares of the pool apart
-    (`share`, stepped by `sharding.per_device`) steps every env as one whole env does.
-    On a CPU "cond" was never slower than "where", even when every env ends at every step (measured:
-    docs/benchmarks.md). On a GPU, XLA may read the predicate back to the host to pick the branch, so "where"
-    may win there: re-measure with `benchmarks/env_layer.py backends --reset-mode`.
+    restart: how ended episodes start again inside `step` (`Restart`; training's is `POOL`). Every episode starts
+    from its own fresh random draw: the j-th episode of slot i from `reset` of the j-th key of that slot's own
+    chain (`EnvState.key`, advanced only when the slot's episode ends). A start does not depend on when it was
+    computed, so a split env whose devices redraw their own shares of the pool apart (`share`, stepped by
+    `sharding.per_device`) steps every env as one whole env does.
     """
-    if reset_mode not in RESET_MODES:
-        raise ValueError(f"reset_mode={reset_mode!r} is not one of: {', '.join(RESET_MODES)}")
     brax_env = load_brax_env(name, backend, time_scale)
     physics_reset, physics_step = jitted_physics(name, backend, time_scale)
 
@@ -178,9 +197,6 @@ def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, re
         """[n] slot keys (`EnvState.key`) -> each slot's next fresh start, physics [n, ...]."""
         return pin_dtypes(batched_reset(_split_per_env(keys)[1]))
 
-    def fresh_pool(keys: jax.Array) -> ResetPool:
-        return ResetPool(physics=next_starts(keys), used=jnp.zeros(keys.shape[0], bool))
-
     def reset(key: jax.Array) -> EnvState:
         """key: one PRNG key -> EnvState with num_envs independently randomised episodes."""
         first_keys = jax.random.split(key, num_envs)
@@ -191,7 +207,7 @@ def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, re
             obs=physics.obs.astype(jnp.float32),
             episode_step=jnp.zeros(num_envs, jnp.int32),
             key=slot_keys,
-            reset_pool=fresh_pool(slot_keys) if reset_mode == "pool" else None,
+            reset_pool=restart.init(slot_keys, next_starts),
         ))
 
     def step(state: EnvState, action: jax.Array) -> tuple[EnvState, StepResult]:
@@ -206,24 +222,9 @@ def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, re
         truncated = (episode_step >= episode_length) & ~terminated
         ended = terminated | truncated
 
-        # An ended slot starts from its chain's next start and then advances its chain, in every reset mode.
-        pool = state.reset_pool
-        if reset_mode == "pool":
-            # Redraw before an ended env would take a start that another episode already used. Slots whose start
-            # is unused draw it again from the same key: the redraw changes no start, it only makes new ones.
-            pool = jax.lax.cond(jnp.any(ended & pool.used), lambda p: fresh_pool(state.key), lambda p: p, pool)
-            physics = _select_envs(ended, pool.physics, stepped)
-            pool = pool._replace(used=pool.used | ended)
-        elif reset_mode == "cond":
-            physics = jax.lax.cond(
-                jnp.any(ended),
-                lambda p: _select_envs(ended, next_starts(state.key), p),
-                lambda p: p,
-                stepped,
-            )
-        else:
-            physics = _select_envs(ended, next_starts(state.key), stepped)
-        keys = _select_envs(ended, _split_per_env(state.key)[0], state.key)
+        # An ended slot starts from its chain's next start and then advances its chain, whatever the strategy.
+        physics, pool = restart.step(ended, stepped, state, next_starts)
+        keys = select_envs(ended, _split_per_env(state.key)[0], state.key)
 
         next_obs = physics.obs.astype(jnp.float32)
         next_state = laid_out(EnvState(
@@ -254,13 +255,12 @@ def make_vec_env(name: str, backend: str, num_envs: int, episode_length: int, re
         dt=dt,
         reset=reset,
         step=step,
-        raw_step=batched_step,
         info_names=info_names,
         action_low=action_low,
         action_high=action_high,
         layout=layout,
         # One device's environments, stepped inside sharding.per_device: the same env, not split.
-        share=make_vec_env(name, backend, num_envs // layout.devices, episode_length, reset_mode,
-                           time_scale=time_scale) if layout else None,
+        share=make_vec_env(name, backend, num_envs // layout.devices, episode_length, time_scale=time_scale,
+                           restart=restart) if layout else None,
         time_scale=time_scale,
     )

@@ -57,9 +57,6 @@ class VecEnv:
     step(state, action) -> (EnvState, StepResult) action: [num_envs, action_size]; Brax backends clip it to
                                                   [action_low, action_high], host backends hand it to the
                                                   simulator as it is (host_env.py); jittable
-    raw_step(physics, action) -> physics          the backend's batched step alone: no clipping, no
-                                                  auto-reset, no bookkeeping (what the layer above it costs
-                                                  is measured against it)
     """
 
     name: str
@@ -71,7 +68,6 @@ class VecEnv:
     dt: float  # simulated seconds per env step
     reset: Callable[[jax.Array], EnvState]
     step: Callable[[EnvState, jax.Array], tuple[EnvState, StepResult]]
-    raw_step: Callable[[Any, jax.Array], Any]
     action_low: float = -1.0
     action_high: float = 1.0
     layout: Any = None  # envs.sharding.EnvLayout the physics state is split by, or None (not split)

@@ -180,7 +180,6 @@ def _vec_env(host: HostVecEnv, name: str, backend: str) -> VecEnv:
         time_scale=host.time_scale,
         reset=reset,
         step=step,
-        raw_step=host.raw_step,
         host=host,
         info_names=info_names,
         # Scalar bounds of the action space for the VecEnv (the envs' own; nothing is clipped here).

@@ -14,7 +14,7 @@ The trainers act per device instead, under :func:`per_device`: each device steps
 each collection step (their devices meet at every gradient step's mean anyway). ``env.step`` on a split env
 remains for code that reads every environment at every step.
 The replay buffer ([rows, num_envs, ...]) is split by environment as the physics is
-(``EnvLayout.stacked``, used by ``susacer_jax.algos.off_policy.split_by_env``), and the off-policy updates are data
+(``EnvLayout.stacked``, used by ``susacer_jax.algos.parallel.keep_split``), and the off-policy updates are data
 parallel as Brax's trainers are (:func:`mean_over_devices`): each device samples its share of a minibatch from its
 own environments' columns, computes the loss and gradients of that share, the gradients are averaged across the
 devices, and the optimiser step runs on every device. A minibatch sampled per device is faster than one sampled

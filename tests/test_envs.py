@@ -7,6 +7,9 @@ they hit the same compiled step.
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import brax.envs
 import jax
 import jax.numpy as jnp
@@ -16,6 +19,9 @@ import pytest
 import envs
 from envs import brax_env
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import env_layer  # noqa: E402  (benchmarks/: the reset strategies it measures against training's)
+
 PENDULUM_ENVS = 2
 HOPPER_ENVS = 3
 HOPPER_EPISODE = 5
@@ -23,10 +29,11 @@ HOPPER_EPISODE = 5
 
 def jit_step_and_raw(venv: envs.VecEnv):
     """One compile giving both the wrapped step and brax's raw step of the same physics and action."""
+    raw_step = jax.vmap(brax_env.jitted_physics(venv.name, venv.backend, venv.time_scale)[1])
 
     def step_and_raw(state, action):
         next_state, result = venv.step(state, action)
-        return next_state, result, venv.raw_step(state.physics, action)
+        return next_state, result, raw_step(state.physics, action)
 
     return jax.jit(step_and_raw)
 
@@ -170,18 +177,19 @@ def test_actions_are_clipped(pendulum):
 
 
 def test_all_reset_modes_agree(pendulum):
-    """The three auto-reset strategies of brax_env give identical trajectories, resets included: the pool's redraws
-    (here every slot's second and third fall redraws it) change no episode's start."""
+    """Training's auto-reset (brax_env.POOL) and the two strategies benchmarks/env_layer.py measures against it
+    (``cond``: the batched reset on steps where some env ended; ``where``: every step) give identical trajectories,
+    resets included: the pool's redraws (here every slot's second and third fall redraws it) change no start."""
     venv, _, _ = pendulum
-    by_mode = {mode: brax_env.make_vec_env(venv.name, venv.backend, venv.num_envs, venv.episode_length, mode)
-               for mode in brax_env.RESET_MODES}
+    by_mode = {mode: brax_env.make_vec_env(venv.name, venv.backend, venv.num_envs, venv.episode_length,
+                                           restart=restart) for mode, restart in env_layer.RESTARTS.items()}
     steps = {mode: jax.jit(env.step) for mode, env in by_mode.items()}
     states = {mode: jax.jit(env.reset)(jax.random.PRNGKey(5)) for mode, env in by_mode.items()}
     action = jnp.full((venv.num_envs, venv.action_size), 0.8, jnp.float32)
     terminations = 0
     for _ in range(60):  # three falls of the pole under this push
         results = {}
-        for mode in brax_env.RESET_MODES:
+        for mode in by_mode:
             states[mode], results[mode] = steps[mode](states[mode], action)
         for mode in ("pool", "where"):
             jax.tree.map(np.testing.assert_array_equal, (states[mode]._replace(reset_pool=None), results[mode]),

@@ -224,8 +224,8 @@ def test_stale_state_raises_and_reset_recovers(make):
     with pytest.raises(Exception, match="stale EnvState"):
         jax.block_until_ready(step(s0, action))
     s2, _ = step(s1, action)  # the host is still consistent with the latest state
-    # raw_step: a plain host step, returning the physics tag to go on with.
-    tag = venv.raw_step(np.asarray(s2.physics), np.zeros((1, 3), np.float32))
+    # raw_step: a plain host step (benchmarks), returning the physics tag to go on with.
+    tag = venv.host.raw_step(np.asarray(s2.physics), np.zeros((1, 3), np.float32))
     assert tag[0, 1] == 3
     s3, _ = step(s2._replace(physics=jnp.asarray(tag)), action)
     assert int(s3.physics[0, 1]) == 4

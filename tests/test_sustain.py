@@ -299,7 +299,6 @@ def _toy_env(num_envs: int) -> VecEnv:
         dt=0.01,
         reset=reset,
         step=step,
-        raw_step=lambda physics, action: physics,
     )
 
 

@@ -30,7 +30,7 @@ from susacer_jax.run.plan import RunPlan, build_agent, make_env
 @dataclasses.dataclass
 class Program:
     """K runs of one plan compiled as one program: what the loop drives. A single run is the program of one point
-    (``single_program``, unbatched); a sweep piece is a vmapped one (``susacer_jax.sweep``).
+    (``single_program``, unbatched); a sweep piece is a vmapped one (``VmappedProgram``, run by ``susacer_jax.sweep``).
 
     ``chunk(state) -> (state, metrics)`` and ``evaluate(state, index) -> EvalResult`` are compiled; metrics are
     {name: [K]} and the evaluation's arrays [K, episodes]. ``split(state)`` gives each point's own train state (what its
@@ -101,7 +101,7 @@ def single_program(cfg: DictConfig, plan: RunPlan) -> Program:
         f"{train_env.obs_size}, act {train_env.action_size}) | algo {plan.algo_name} | num_envs {train_env.num_envs}"
         f"{split_note} | {plan.env_steps} env steps | replay ratio {replay_ratio:g} updates/env step "
         f"({plan.algo.updates_per_cycle} per {plan.algo.vector_steps_per_cycle} vector steps) | "
-        # A split run's replay buffer is split by environment as the physics is (algos/off_policy.split_by_env).
+        # A split run's replay buffer is split by environment as the physics is (algos/parallel.keep_split).
         + buffer_note(state, f" split over {train_env.devices} devices" if train_env.devices > 1 else "")
         + f"compile {compile_s:.1f} s"
     )
