@@ -228,8 +228,10 @@ def improvement_table(rows: list[dict]) -> list[str]:
     for r in rows:
         scale = f", k={r['time_scale']}" if r["time_scale"] > 1 else ""
         scale += f", {r['setting']}" if r["setting"] else ""
-        lines.append(_cells([f"{r['env']} ({r['backend']}{scale})", r["budget"], f"{r['algo']} over {r['baseline']}",
-                             f"{r['runs']} vs {r['baseline_runs']}", _poi_text(r, "final"), _poi_text(r, "aulc")]))
+        baseline = r["baseline"] + (", white" if r["member"] == "coloured" else "")
+        lines.append(_cells([f"{r['env']} ({r['backend']}{scale})", r["budget"],
+                             f"{r['algo']} ({r['member']}) over {baseline}", f"{r['runs']} vs {r['baseline_runs']}",
+                             _poi_text(r, "final"), _poi_text(r, "aulc")]))
     return lines
 
 

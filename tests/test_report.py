@@ -505,3 +505,38 @@ def test_results_page_keeps_its_hand_written_reading(tmp_path):
     page.write_text(page.read_text().replace(report.READING_END, ""))  # opened and not closed: one line, no page
     before = page.read_text()
     assert report.main(args) == 2 and page.read_text() == before
+
+
+def test_each_exploration_member_is_compared_with_its_white_baseline(tmp_path):
+    """The exploration family's table: ACERAC (autocorrelated) against ACER, SusSAC (sustained) against SAC with the
+    same noise, and coloured noise (algo.noise_beta=1) against the same algorithm with white noise; a SAC run folder
+    from before the option existed (no noise_beta in its config) counts as white. P by hand from the finals."""
+    steps, total = [0, 100_000], 100_000
+    finals = {  # (algo, noise_beta or None: not in the config) -> finals of seeds 0, 1, 2
+        ("acer", None): [1, 2, 4], ("acerac", None): [3, 4, 5],
+        ("sac", None): [10, 20, 30], ("sac", 1): [15, 25, 35],
+        ("sussac", 0): [5, 6, 7], ("sussac", 1): [40, 50, 60],
+    }
+    for (algo, beta), values in finals.items():
+        for seed, final in enumerate(values):
+            name = f"hopper-{algo}" + ("" if beta is None else f"-beta{beta}")
+            make_run(tmp_path / name / f"seed{seed}", algo=algo, seed=seed, steps=steps, returns=[0, final],
+                     total=total, algo_settings=None if beta is None else {"noise_beta": beta})
+    runs = [records.load_run(folder) for folder in records.find_runs([tmp_path])]
+    stats = [groups.group_stats(key, members) for key, members in groups.group_runs(runs).items()]
+    rows = {(r["algo"], r["setting"], r["member"], r["baseline"], r["baseline_setting"]): r["final_poi"]
+            for r in groups.improvements(stats, total)}
+    # acerac 3 4 5 over acer 1 2 4: wins 2 + 2.5 + 3 of 9; sac-pink 15 25 35 over sac 10 20 30: 1 + 2 + 3 of 9.
+    # SusSAC over SAC with the same noise: 5 6 7 vs 10 20 30 loses every pair, 40 50 60 vs 15 25 35 wins every one;
+    # pink SusSAC over white SusSAC wins every pair.
+    assert rows == {
+        ("acerac", "", "autocorrelated", "acer", ""): pytest.approx(7.5 / 9),
+        ("sac", "algo.noise_beta=1", "coloured", "sac", "algo.noise_beta=0"): pytest.approx(6 / 9),
+        ("sussac", "algo.noise_beta=0", "sustained", "sac", "algo.noise_beta=0"): 0.0,
+        ("sussac", "algo.noise_beta=1", "sustained", "sac", "algo.noise_beta=1"): 1.0,
+        ("sussac", "algo.noise_beta=1", "coloured", "sussac", "algo.noise_beta=0"): 1.0,
+    }
+    assert groups.noise_colour("algo.noise_beta=2.0 num_envs=4") == (2.0, "num_envs=4")
+    assert groups.noise_colour("num_envs=4") == (0.0, "num_envs=4")
+    table = "\n".join(report.improvement_table(groups.improvements(stats, total)))
+    assert "sac (coloured) over sac, white" in table and "acerac (autocorrelated) over acer" in table

@@ -23,6 +23,7 @@ import dataclasses
 import functools
 import json
 import math
+import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from importlib import resources
@@ -377,25 +378,47 @@ def table_row(stats: GroupStats) -> dict:
     }
 
 
-# --- budgets: what sustain gains over the plain algorithm
+# --- budgets: what each exploration member gains over its white baseline
 
-IMPROVEMENT_COLUMNS = ("env", "backend", "time_scale", "setting", "budget", "algo", "baseline", "runs", "baseline_runs",
-                       "final_poi", "final_poi_low", "final_poi_high", "aulc_poi", "aulc_poi_low", "aulc_poi_high")
-IMPROVEMENT_PAIRS = (("susacer", "acer"), ("sussac", "sac"))  # an algorithm with sustain against its plain one
+IMPROVEMENT_COLUMNS = ("env", "backend", "time_scale", "setting", "budget", "algo", "member", "baseline",
+                       "baseline_setting", "runs", "baseline_runs", "final_poi", "final_poi_low", "final_poi_high",
+                       "aulc_poi", "aulc_poi_low", "aulc_poi_high")
+# The temporally-correlated exploration family, each member against its white baseline: an algorithm with sustain
+# or autocorrelated noise against the plain algorithm of the same learner (same setting), and coloured noise
+# (algo.noise_beta > 0) against the same algorithm and setting with white noise (algo.noise_beta=0).
+IMPROVEMENT_PAIRS = (("susacer", "acer", "sustained"), ("sussac", "sac", "sustained"),
+                     ("acerac", "acer", "autocorrelated"))
+COLOURED = re.compile(r"(?:^| )algo\.noise_beta=([^ ]+)")
+
+
+def noise_colour(setting: str) -> tuple[float, str]:
+    """(beta, the rest of the setting): a group's algo.noise_beta as its setting names it (0: white, also where the
+    setting does not name it) and its other settings."""
+    found = COLOURED.search(setting)
+    beta = float(found.group(1)) if found else 0.0
+    return beta, COLOURED.sub("", setting).strip()
 
 
 def improvements(stats: Sequence[GroupStats], budget: int) -> list[dict]:
-    """Per env, the probability that a run with sustain beats a run of its plain algorithm (final result and
-    AULC), with percentile-bootstrap 95% intervals (each algorithm's runs resampled on their own)."""
+    """Per env and k, the probability that a run of each exploration member beats a run of its white baseline
+    (final result and AULC; ``IMPROVEMENT_PAIRS``, ``noise_colour``), with percentile-bootstrap 95% intervals
+    (each group's runs resampled on their own)."""
     by_key = {(s.key.env, s.key.backend, s.key.time_scale, s.key.setting, s.key.algo): s for s in stats}
     rows = []
     for (env, backend, k, setting, algo), ours in by_key.items():
-        for sustained, plain in IMPROVEMENT_PAIRS:
-            theirs = by_key.get((env, backend, k, setting, plain))
-            if algo != sustained or theirs is None:
+        baselines = [(plain, setting, member) for member_algo, plain, member in IMPROVEMENT_PAIRS
+                     if algo == member_algo]
+        beta, rest = noise_colour(setting)
+        if beta > 0:  # against the same algorithm's white-noise runs with the same other settings
+            baselines += [(algo, other, "coloured") for (e, b, kk, other, a) in by_key
+                          if (e, b, kk, a) == (env, backend, k, algo) and noise_colour(other) == (0.0, rest)]
+        for plain, plain_setting, member in baselines:
+            theirs = by_key.get((env, backend, k, plain_setting, plain))
+            if theirs is None:
                 continue
             row = {"env": env, "backend": backend, "time_scale": k, "setting": setting, "budget": budget, "algo": algo,
-                   "baseline": plain, "runs": len(ours.runs), "baseline_runs": len(theirs.runs)}
+                   "member": member, "baseline": plain, "baseline_setting": plain_setting, "runs": len(ours.runs),
+                   "baseline_runs": len(theirs.runs)}
             for name, x, y in (("final", ours.finals, theirs.finals), ("aulc", ours.aulcs, theirs.aulcs)):
                 low, high = seed_statistics.improvement_interval(x, y)
                 row |= {f"{name}_poi": float(seed_statistics.probability_of_improvement(x, y)),
