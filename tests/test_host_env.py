@@ -96,7 +96,9 @@ def test_bad_input_is_one_line_value_error_and_starts_nothing(call, field):
     message = str(error.value)
     assert "\n" not in message
     assert message.startswith(f"env.{field}=")
-    assert worker_pids() == before
+    # No new worker: one that an earlier test of this pytest worker closed may still be exiting, so `before` can
+    # hold a pid that is gone by now.
+    assert worker_pids() <= before
 
 
 def test_backend_tables():
