@@ -9,8 +9,10 @@ config the trainer runs with at that k (``scaled_config``):
 - ``keep_in_seconds.budget``: ``total_timesteps``, ``eval.interval``, ``algo.learning_starts`` and
   ``algo.buffer_size`` times k, so budgets and intervals count control steps of the env's own step (the same
   simulated time) and the buffer holds as many seconds of experience;
-- ``keep_in_seconds.schedule``: the sustain schedule's ``algo.e0`` and ``algo.te`` times k, so a hold lasts as long
-  in seconds. E_0 = 1 (ACER, SAC: no sustain) stays 1: a baseline without sustain stays one at every k. ACERAC's
+- ``keep_in_seconds.schedule``: the sustain schedule's ``algo.e0`` and ``algo.te`` (and the arms' ``algo.arms`` and
+  ``algo.arms_te``) times k, so a hold lasts as long in seconds. E_0 = 1 (ACER, SAC: no sustain) stays 1: a
+  baseline without sustain stays one at every k. On ``algo.schedule_clock=updates`` with
+  ``keep_in_seconds.updates``, T_E counts gradient steps, whose number per second is kept, so it stays. ACERAC's
   noise autocorrelation ``algo.alpha`` becomes alpha^(1/k), so its correlation time (alpha^j falls to 1/e after
   j = -1 / ln(alpha) steps) lasts as long in seconds, as the authors' finer-control runs set it;
 - ``keep_in_seconds.horizon``: ``algo.n`` (SusACER's trajectories and hold limit, ACERAC's window),
@@ -26,7 +28,7 @@ in the same way.
 import copy
 from typing import Any
 
-from omegaconf import DictConfig, open_dict
+from omegaconf import DictConfig, ListConfig, open_dict
 
 from susacer_jax.config import ConfigError
 
@@ -34,7 +36,7 @@ KEEP = ("budget", "schedule", "horizon", "updates")
 # What each option multiplies by k (divides, for "updates"): config paths, each scaled where the config has it.
 SCALED: dict[str, tuple[str, ...]] = {
     "budget": ("total_timesteps", "eval.interval", "algo.learning_starts", "algo.buffer_size"),
-    "schedule": ("algo.e0", "algo.te"),
+    "schedule": ("algo.e0", "algo.te", "algo.arms", "algo.arms_te"),
     "horizon": ("algo.n", "algo.hold_limit", "algo.horizon"),
     "updates": ("algo.minibatch_size",),
 }
@@ -87,8 +89,10 @@ def scaled_config(cfg: DictConfig) -> DictConfig:
             if not on:
                 continue
             for path in SCALED.get(option, ()):
-                if path == "algo.e0":
+                if path in ("algo.e0", "algo.arms"):  # E = 1 (a new action every step) stays 1
                     _update(scaled, path, lambda value: value if value == 1 else value * k)
+                elif path in ("algo.te", "algo.arms_te") and _counts_kept_updates(cfg, kept):
+                    continue  # gradient steps per simulated second are kept: a span of updates is already seconds
                 else:
                     _update(scaled, path, lambda value: value * k)
             for path in DIVIDED.get(option, ()):
@@ -96,6 +100,13 @@ def scaled_config(cfg: DictConfig) -> DictConfig:
             for path in ROOTED.get(option, ()):  # a negative alpha is left for the planner to reject
                 _update(scaled, path, lambda value: float(value) ** (1.0 / k) if value >= 0 else value)
     return scaled
+
+
+def _counts_kept_updates(cfg: DictConfig, kept: dict[str, bool]) -> bool:
+    """The schedule's clock counts gradient steps (``algo.schedule_clock=updates``), and ``keep_in_seconds.updates``
+    keeps their number per simulated second."""
+    algo = cfg.get("algo") or {}
+    return algo.get("schedule_clock") == "updates" and kept["updates"]
 
 
 def _update(cfg: DictConfig, path: str, change) -> None:
@@ -107,9 +118,16 @@ def _update(cfg: DictConfig, path: str, change) -> None:
             return
         node = node[part]
     value = node.get(leaf)
+    if isinstance(value, ListConfig | list):  # a list of numbers (algo.arms): each number changed
+        node[leaf] = [_changed(item, change) for item in value]
+        return
+    node[leaf] = _changed(value, change)
+
+
+def _changed(value: Any, change) -> Any:
     if isinstance(value, bool) or not isinstance(value, int | float):
-        return  # absent, null (PPO's target_kl style options) or not a number: the planner checks what it reads
-    node[leaf] = change(value)
+        return value  # absent, null (PPO's target_kl style options) or not a number: the planner checks what it reads
+    return change(value)
 
 
 def explain(error: ConfigError, cfg: Any) -> ConfigError:

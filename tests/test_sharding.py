@@ -223,7 +223,7 @@ def test_ppo_rollout_per_device_equals_the_one_device_rollout():
 
 
 OFF_POLICY_COLLECT_SCRIPT = textwrap.dedent("""
-    import json
+    import json, sys
     import jax, numpy as np
     import envs
     from susacer_jax.algos import sac, acer
@@ -233,16 +233,22 @@ OFF_POLICY_COLLECT_SCRIPT = textwrap.dedent("""
                   e0=3.0, te=1e5, actor_lr=3e-4, critic_lr=3e-4, alpha_lr=3e-4, tau=0.005, gamma=0.99,
                   reward_scale=1.0)),
               "susacer": (acer.make_acer, acer.AcerConfig(n=3, **small), acer.make_hyper(
+                  e0=3.0, te=1e5, actor_lr=3e-5, critic_lr=1e-4, b=2.0, sigma0=0.3, gamma=0.99, bound_penalty=0.1)),
+              # per-environment p, [4] given for all and taken by rows; the bandit moves slots at episode starts
+              "bandit": (acer.make_acer, acer.AcerConfig(n=3, schedule="bandit", arms=(1.0, 3.0), bandit_window=4,
+                                                         **small), acer.make_hyper(
                   e0=3.0, te=1e5, actor_lr=3e-5, critic_lr=1e-4, b=2.0, sigma0=0.3, gamma=0.99, bound_penalty=0.1))}
     out = {}
-    for name, (make, config, hyper) in agents.items():
+    for name in sys.argv[1:]:
+        make, config, hyper = agents[name]
         results = {}
         for spread in (True, False):
             env = envs.make("hopper", "generalized", num_envs=4, episode_length=7, spread=spread)
             agent = make(env, config)
             state = jax.jit(agent.init)(jax.random.PRNGKey(0), hyper)
             state, info = jax.jit(lambda s: jax.lax.scan(lambda s, _: agent.collect_step(s), s, None, length=30))(state)
-            results[spread] = (state.replay.data, state.env_state.obs, state.sustain, state.episode_return, info)
+            results[spread] = (state.replay.data, state.env_state.obs, state.sustain, state.episode_return, info,
+                               getattr(state, "bandit", None))
             out[f"{name}_devices_{spread}"] = env.devices
             if spread:
                 out[f"{name}_buffer_spec"] = str(state.replay.data.obs.sharding.spec)
@@ -257,21 +263,24 @@ OFF_POLICY_COLLECT_SCRIPT = textwrap.dedent("""
 """)
 
 
-def test_off_policy_collection_per_device_equals_the_one_device_collection():
-    """Two forced CPU devices, hopper, 4 envs, 30 collection steps of SusSAC and of SusACER (E_0 3, so about half
-    the steps hold the previous action) with episodes of at most 7 steps: each device acts for and steps its own
-    two environments (``off_policy.collect_step`` under ``sharding.per_device``), the buffer stays split by
-    environment, and the buffer, observations, sustain state, episode returns and per-step counts equal those of
-    one device: each device takes its rows of the noise and of the sustain keys drawn for all four environments.
+@pytest.mark.parametrize("agents", [("sussac", "susacer"), pytest.param(("bandit",), marks=pytest.mark.slow)])
+def test_off_policy_collection_per_device_equals_the_one_device_collection(agents):
+    """Two forced CPU devices, hopper, 4 envs, 30 collection steps of SusSAC, of SusACER (E_0 3, so about half
+    the steps hold the previous action) and (slow suite) of SusACER with a bandit over E 1 and 3 (a p per
+    environment, given for all four and taken by rows; about a third of the steps held) with episodes of at most
+    7 steps: each device acts for and steps its own two environments (``off_policy.collect_step`` under
+    ``sharding.per_device``), the buffer stays split by environment, and the buffer, observations, sustain state,
+    episode returns and per-step counts equal those of one device: each device takes its rows of the noise and of
+    the sustain keys drawn for all four environments.
 
     Tolerance: as the PPO rollout's above (1e-4 relative; 1.9e-6 measured). A device taking another device's rows
     of the noise and keys gave 5.0 (SusSAC) and 31 (SusACER)."""
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
-    done = subprocess.run([sys.executable, "-c", OFF_POLICY_COLLECT_SCRIPT], cwd=REPO, env=env, capture_output=True,
-                          text=True, timeout=900)
+    done = subprocess.run([sys.executable, "-c", OFF_POLICY_COLLECT_SCRIPT, *agents], cwd=REPO, env=env,
+                          capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stderr[-3000:]
     out = json.loads(done.stdout.strip().splitlines()[-1])
-    for name in ("sussac", "susacer"):
+    for name in agents:
         assert out[f"{name}_devices_True"] == 2 and out[f"{name}_devices_False"] == 1
         assert out[f"{name}_buffer_spec"] in ("P(None, 'envs')", "PartitionSpec(None, 'envs')"), out
         assert min(out[f"{name}_ends_per_env"]) >= 4, out  # fresh starts from the pool on both layouts

@@ -291,6 +291,7 @@ SWEEP_FILES = {
     "tune_layers": [],
     "tune_ppo": ["algo=ppo"],
     "tune_ppo_entropy": ["algo=ppo"],
+    "schedules": ["algo.schedule=bandit"],
 }
 
 

@@ -23,8 +23,18 @@ import optax
 from envs import EnvState, VecEnv
 from susacer_jax.algos import off_policy
 from susacer_jax.algos.common import linear_decay, swept_arrays
-from susacer_jax.config import flag, number, plan_lr_decay, plan_networks, plan_replay, plan_schedule, value_at
-from susacer_jax.core import losses, normalization, replay, sustain
+from susacer_jax.config import (
+    ConfigError,
+    choice,
+    flag,
+    number,
+    plan_lr_decay,
+    plan_networks,
+    plan_replay,
+    plan_schedule,
+    value_at,
+)
+from susacer_jax.core import hold_schedules, losses, normalization, replay, sustain
 from susacer_jax.core.distributions import gaussian_log_prob
 from susacer_jax.core.networks import MLP, Critic, Scaled, normc_init
 
@@ -46,6 +56,14 @@ class AcerConfig:
     normalize_obs: bool = False  # standardise the networks' inputs by running statistics (not in the paper)
     actor_output_scale: float = 1.0  # the actor's output kernel is normc times this (1: the released code)
     lr_decay_cycles: int = 0  # R of algo.lr_schedule=linear (common.linear_decay); 0 keeps the step sizes constant
+    # Which expected hold each environment acts with (core/hold_schedules.py): linear (E_t for all), population
+    # (environment i holds arm i mod K) or bandit; the target policy keeps the linear schedule's E_t in every case.
+    schedule: str = "linear"
+    schedule_clock: str = "total"  # what t of E_t counts: env steps over all envs, env steps per env, or updates
+    arms: tuple[float, ...] = ()  # the arms' initial expected hold lengths (population, bandit)
+    arms_te: float = 0.0  # clock time over which every arm falls to 1; 0: the arms keep their E
+    bandit_window: int = 16  # finished episodes per arm that the bandit remembers
+    bandit_floor: float = 0.1  # probability that a starting episode's arm is drawn uniformly
 
 
 class Hyper(NamedTuple):
@@ -91,6 +109,15 @@ class TrainState(NamedTuple):
     hyper: Hyper
 
 
+# The train state of a run with algo.schedule=bandit: TrainState's fields, then ``bandit``, the bandit's arms and
+# evidence (hold_schedules.BanditState). A separate type, so that every other run's state (and checkpoint) is a
+# TrainState as before.
+BanditTrainState = NamedTuple(  # noqa: UP014  (TrainState's fields, not repeated by hand)
+    "BanditTrainState",
+    [*TrainState.__annotations__.items(), ("bandit", hold_schedules.BanditState)],
+)
+
+
 class Schedule(NamedTuple):
     """The sustain schedule at one moment: expected hold E_t [], new-action probability p_t [], action std []."""
 
@@ -110,8 +137,14 @@ class Acer:
     optimizer: optax.GradientTransformation
 
     # ---- schedule and acting -------------------------------------------------------------------------------
-    def schedule(self, env_steps: jax.Array, hyper: Hyper) -> Schedule:
-        expected_hold = sustain.expected_hold_length(env_steps, hyper.e0, hyper.te)
+    def clock(self, state: Any) -> jax.Array:
+        """The schedule's time t [] (``algo.schedule_clock``): env steps over all envs, per env, or updates."""
+        return hold_schedules.clock_time(self.config.schedule_clock, state.env_steps, state.updates,
+                                         self.env.num_envs)
+
+    def schedule(self, t: jax.Array, hyper: Hyper) -> Schedule:
+        """The target policy's schedule at clock time t (the linear one, whatever ``algo.schedule``)."""
+        expected_hold = sustain.expected_hold_length(t, hyper.e0, hyper.te)
         std = (
             sustain.action_std(expected_hold, hyper.sigma0, self.config.n)
             if self.config.scale_std
@@ -140,6 +173,16 @@ class Acer:
     def _with_net(self, actor_params: Any, net: Any) -> Any:
         return actor_params._replace(net=net) if self.config.normalize_obs else net
 
+    def arm_holds(self, t: jax.Array) -> jax.Array:
+        """The arms' expected hold lengths at clock time t: [K] (population, bandit)."""
+        return hold_schedules.arm_holds(jnp.asarray(self.config.arms, jnp.float32), t, self.config.arms_te)
+
+    def env_arms(self, state: Any) -> jax.Array:
+        """Each environment's arm: [num_envs] int32 (population: i mod K; bandit: the bandit's)."""
+        if self.config.schedule == "bandit":
+            return state.bandit.arm
+        return hold_schedules.population_arms(self.env.num_envs, len(self.config.arms))
+
     def init(self, key: jax.Array, hyper: Hyper) -> TrainState:
         env_key, actor_key, critic_key, key = jax.random.split(key, 4)
         env_state = self.env.reset(env_key)
@@ -149,7 +192,7 @@ class Acer:
         actor_params = NormalizedActor(net, normalization.init_stats(self.env.obs_size)) if (
             self.config.normalize_obs) else net
         num_envs, action_dim = self.env.num_envs, self.env.action_size
-        return TrainState(
+        state = TrainState(
             actor_params=actor_params,
             critic_params=critic_params,
             actor_opt_state=self.optimizer.init(net),
@@ -163,14 +206,31 @@ class Acer:
             key=key,
             hyper=hyper,
         )
+        if self.config.schedule != "bandit":
+            return state
+        return BanditTrainState(*state, bandit=hold_schedules.bandit_init(
+            num_envs, len(self.config.arms), self.config.bandit_window))
 
     def begin_episodes(self, state: TrainState, key: jax.Array) -> TrainState:
         """Fresh episodes on every training environment (off_policy.begin_episodes)."""
         return off_policy.begin_episodes(self.env, state, key)
 
     def collect_step(self, state: TrainState) -> tuple[TrainState, dict]:
-        """One vector step: the Gaussian behaviour policy with the sustain process, env step, replay add."""
-        schedule = self.schedule(state.env_steps, state.hyper)
+        """One vector step: the Gaussian behaviour policy with the sustain process, env step, replay add.
+
+        Under ``schedule=linear`` every environment acts with the target's p_t; under population and bandit each
+        with its arm's (at the target's action std, core/hold_schedules.py). The bandit gives every environment that
+        starts an episode its arm first, and records the episodes the step ends."""
+        t = self.clock(state)
+        schedule = self.schedule(t, state.hyper)
+        p = schedule.p
+        if self.config.schedule == "bandit":
+            key, assign_key = jax.random.split(state.key)
+            bandit = hold_schedules.bandit_assign(state.bandit, assign_key, state.sustain.episode_start,
+                                                  self.config.bandit_floor)
+            state = state._replace(key=key, bandit=bandit)
+        if self.config.schedule != "linear":
+            p = 1.0 / self.arm_holds(t)[self.env_arms(state)]
         if self.config.normalize_obs:
             # The statistics count the observation about to be acted on, so the first step is already standardised.
             stats = normalization.update_stats(state.actor_params.obs_stats, state.env_state.obs)
@@ -181,8 +241,12 @@ class Acer:
             mean = self.mean_action(actor_params, obs)
             return mean + std * noise, lambda action: gaussian_log_prob(action, mean, std)
 
-        return off_policy.collect_step(self.env, state, policy, (state.actor_params, schedule.std), schedule.p,
-                                       self.config.n)
+        state, info = off_policy.collect_step(self.env, state, policy, (state.actor_params, schedule.std), p,
+                                              self.config.n)
+        if self.config.schedule == "bandit":
+            state = state._replace(bandit=hold_schedules.bandit_record(state.bandit, info["ended"],
+                                                                       info["finished_return"]))
+        return state, info
 
     # ---- learning ------------------------------------------------------------------------------------------
     def sample_minibatch(self, buffer: replay.ReplayState, key: jax.Array, batch_size: int) -> replay.Trajectories:
@@ -201,7 +265,7 @@ class Acer:
             self.actor_net(state.actor_params),
             state.critic_params,
             batch,
-            self.schedule(state.env_steps, state.hyper),
+            self.schedule(self.clock(state), state.hyper),
             state.hyper,
         )
 
@@ -239,6 +303,21 @@ class Acer:
         decay = linear_decay(cycles_done, self.config.lr_decay_cycles)
         return actor_lr * decay, critic_lr * decay
 
+    def arm_metrics(self, state: Any) -> dict[str, jax.Array]:
+        """Per arm (named by its initial E): its share of the environments and its expected hold now; under the
+        bandit also its posterior mean signal. And the behaviour's expected hold, averaged over environments."""
+        holds = self.arm_holds(self.clock(state))
+        arm = self.env_arms(state)
+        counts = hold_schedules.shares(arm, len(self.config.arms))
+        names = [arm_name(e) for e in self.config.arms]
+        metrics = {"behaviour_hold": jnp.mean(holds[arm])}
+        metrics |= {f"share_{name}": counts[i] / self.env.num_envs for i, name in enumerate(names)}
+        metrics |= {f"hold_{name}": holds[i] for i, name in enumerate(names)}
+        if self.config.schedule == "bandit":
+            mean, _ = hold_schedules.arm_posteriors(state.bandit)
+            metrics |= {f"signal_{name}": mean[i] for i, name in enumerate(names)}
+        return metrics
+
     def _adam_step(self, params, opt_state, grads, learning_rate):
         return off_policy.adam_step(self.optimizer, params, opt_state, grads, learning_rate)
 
@@ -246,9 +325,11 @@ class Acer:
     def train_chunk(self, state: TrainState, num_cycles: int) -> tuple[TrainState, dict]:
         """``num_cycles`` cycles (``off_policy.train_chunk``), plus the schedule at the chunk's end."""
         state, metrics = off_policy.train_chunk(state, num_cycles, self.collect_step, self.update, self.config)
-        schedule = self.schedule(state.env_steps, state.hyper)
+        schedule = self.schedule(self.clock(state), state.hyper)
         if self.config.lr_decay_cycles:  # a constant run's metrics.csv keeps its columns
             metrics = {**metrics, **dict(zip(("actor_lr", "critic_lr"), self.step_sizes(state), strict=True))}
+        if self.config.schedule != "linear":  # a linear run's metrics.csv keeps its columns
+            metrics = {**metrics, **self.arm_metrics(state)}
         return state, {
             **metrics,
             "expected_hold": schedule.expected_hold,
@@ -360,8 +441,50 @@ def plan_acer(cfg: Any, num_envs: int) -> tuple[AcerConfig, Hyper]:
         normalize_obs=flag(cfg, "algo.normalize_obs", missing=False),
         actor_output_scale=number(cfg, "algo.actor_output_scale", low=0, low_open=True, missing=1.0),
         lr_decay_cycles=plan_lr_decay(cfg, num_envs * replay_plan.vector_steps_per_cycle),
+        **plan_hold_schedule(cfg),
     )
     return config, hyper
+
+
+def plan_hold_schedule(cfg: Any) -> dict[str, Any]:
+    """AcerConfig's schedule fields from algo.schedule, schedule_clock, arms, arms_te, bandit_window and
+    bandit_floor, checked (ConfigError); a config from before they existed runs the linear schedule on the total
+    clock, as it did."""
+    schedule = choice(cfg, "algo.schedule", hold_schedules.SCHEDULES, missing="linear")
+    clock = choice(cfg, "algo.schedule_clock", hold_schedules.CLOCKS, missing="total")
+    if schedule == "linear":
+        return {"schedule_clock": clock}
+    name = value_at(cfg, "algo.name")
+    if name != "susacer":
+        raise ConfigError(f"algo.schedule={schedule} is for algo=susacer (algo={name} chooses a new action every "
+                          f"step); allowed here: linear")
+    arms = _arms(cfg)
+    arms_te = number(cfg, "algo.arms_te", low=0)
+    window = number(cfg, "algo.bandit_window", integer=True, low=1)
+    floor = number(cfg, "algo.bandit_floor", low=0, high=1)
+    return {"schedule": schedule, "schedule_clock": clock, "arms": arms, "arms_te": arms_te,
+            "bandit_window": window, "bandit_floor": floor}
+
+
+def _arms(cfg: Any) -> tuple[float, ...]:
+    """algo.arms: a non-empty list of distinct expected hold lengths, each >= 1."""
+    arms = value_at(cfg, "algo.arms")
+    if isinstance(arms, str) or not hasattr(arms, "__len__") or len(arms) == 0:
+        raise ConfigError(f"algo.arms={arms!r} must be a non-empty list of expected hold lengths, each >= 1")
+    values = []
+    for arm in arms:
+        if isinstance(arm, bool) or not isinstance(arm, int | float) or not arm >= 1 or arm == float("inf"):
+            raise ConfigError(f"algo.arms={list(arms)!r} must be a non-empty list of expected hold lengths, "
+                              f"each >= 1 (E < 1 is not a hold)")
+        values.append(float(arm))
+    if len(set(values)) != len(values):
+        raise ConfigError(f"algo.arms={list(arms)!r} must not repeat an expected hold length")
+    return tuple(values)
+
+
+def arm_name(expected_hold: float) -> str:
+    """An arm's name in metrics.csv: ``E`` and its initial expected hold (E1, E2, E2.5)."""
+    return f"E{expected_hold:g}"
 
 
 def weight_diagnostics(weights: jax.Array, valid: jax.Array, b: jax.Array) -> dict[str, jax.Array]:

@@ -67,7 +67,8 @@ def act_and_step(env: VecEnv, per_env: tuple, shared: tuple, rows: Callable, pol
     step, the transition to store and the episode returns.
 
     per_env: (env_state, sustain_state, episode_return [n]); shared: (policy_inputs, noise [N, action_dim] standard
-    normal, sustain_keys [N] keys, p []), the noise and keys drawn for all N environments; ``rows`` takes this
+    normal, sustain_keys [N] keys, p: [] one new-action probability for all, or [N] one per environment
+    (``core/hold_schedules.py``)), the noise, keys and a [N] p given for all N environments; ``rows`` takes this
     call's n of them (``parallel.on_env_shares``). Returns ((env_state, sustain_state, episode_return, transition
     [n, ...]), (), totals: finished-episode return sum and count, new actions).
     """
@@ -75,7 +76,9 @@ def act_and_step(env: VecEnv, per_env: tuple, shared: tuple, rows: Callable, pol
     policy_inputs, noise, sustain_keys, p = shared
     obs = env_state.obs
     candidate, log_prob = policy(policy_inputs, obs, rows(noise))
-    decision = jax.vmap(sustain.decide, in_axes=(0, 0, 0, 0, 0, None, None))(
+    per_env_p = jnp.ndim(p) == 1
+    p = rows(p) if per_env_p else p
+    decision = jax.vmap(sustain.decide, in_axes=(0, 0, 0, 0, 0, 0 if per_env_p else None, None))(
         rows(sustain_keys),
         candidate,
         sustain_state.previous_action,
@@ -108,7 +111,11 @@ def collect_step(env: VecEnv, state, policy: Policy, policy_inputs: Any, p: jax.
                  hold_limit: int, noise: jax.Array | None = None) -> tuple[Any, dict]:
     """One vector step (``act_and_step``), its transitions added to the replay buffer: keep the held action with
     probability 1 - p; new at episode starts and after ``hold_limit`` steps. With p = 1 every step takes the
-    candidate: the plain algorithm (ACER, SAC).
+    candidate: the plain algorithm (ACER, SAC). p: [] for every environment, or [num_envs] one each.
+
+    info: the step's finished-episode return sum and count and new-action fraction (summed over a cycle by
+    ``cycle``), and per environment ``ended`` [num_envs] bool and ``finished_return`` [num_envs] (the return of the
+    episode the step ended, 0 elsewhere), for a schedule that learns from episodes (``hold_schedules``).
 
     noise: the [num_envs, action_dim] noise the policy turns into candidates, drawn by the algorithm's own
     exploration process (coloured, autocorrelated); None: white, standard normal, drawn here. The noise and the
@@ -127,6 +134,9 @@ def collect_step(env: VecEnv, state, policy: Policy, policy_inputs: Any, p: jax.
         "finished_return_sum": totals["finished_return_sum"],
         "finished_episodes": totals["finished_episodes"],
         "new_action_fraction": totals["new_actions"] / env.num_envs,
+        "ended": transition.terminated | transition.truncated,
+        "finished_return": jnp.where(transition.terminated | transition.truncated,
+                                     state.episode_return + transition.reward, 0.0),
     }
     state = state._replace(
         replay=parallel.keep_split(env, replay.add(state.replay, transition)),

@@ -29,8 +29,8 @@ import optax
 from envs import EnvState, VecEnv
 from susacer_jax.algos import off_policy
 from susacer_jax.algos.common import swept_arrays
-from susacer_jax.config import ConfigError, number, plan_networks, plan_replay, plan_schedule, value_at
-from susacer_jax.core import coloured_noise, replay, sac_losses, sustain
+from susacer_jax.config import ConfigError, choice, number, plan_networks, plan_replay, plan_schedule, value_at
+from susacer_jax.core import coloured_noise, hold_schedules, replay, sac_losses, sustain
 from susacer_jax.core.distributions import tanh_gaussian, tanh_gaussian_sample
 from susacer_jax.core.networks import GaussianActor, TwinQ
 from susacer_jax.time_scale import time_scale_of
@@ -58,6 +58,7 @@ class SacConfig:
     noise_beta: float = 0.0
     noise_length: int | None = None
     noise_fmin: float = 0.0
+    schedule_clock: str = "total"  # what t of E_t counts (core/hold_schedules.py): all envs' steps, per env, updates
 
 
 class Hyper(NamedTuple):
@@ -138,8 +139,10 @@ class Sac:
         """T of the coloured noise: ``noise_length``, or the env's episode length in its own (env) steps."""
         return self.config.noise_length if self.config.noise_length is not None else int(self.env.episode_length)
 
-    def new_action_probability(self, env_steps: jax.Array, hyper: Hyper) -> jax.Array:
-        return sustain.new_action_probability(env_steps, hyper.e0, hyper.te)
+    def new_action_probability(self, state: Any) -> jax.Array:
+        """p_t of the sustain schedule at the state's clock time (``algo.schedule_clock``)."""
+        t = hold_schedules.clock_time(self.config.schedule_clock, state.env_steps, state.updates, self.env.num_envs)
+        return sustain.new_action_probability(t, state.hyper.e0, state.hyper.te)
 
     def mean_action(self, actor_params: Any, obs: jax.Array) -> jax.Array:
         """The evaluation policy: obs [..., obs_dim] -> tanh(mu(obs)) [..., action_dim]."""
@@ -199,7 +202,7 @@ class Sac:
             # SAC's losses never read behaviour log-densities (no importance weights): the stored field is 0.
             return candidate, lambda action: jnp.zeros(action.shape[:-1])
 
-        p = self.new_action_probability(state.env_steps, state.hyper)
+        p = self.new_action_probability(state)
         if not self.coloured:
             return off_policy.collect_step(self.env, state, policy, state.actor_params, p, self.config.hold_limit)
         key, noise_key = jax.random.split(state.key)
@@ -282,7 +285,7 @@ class Sac:
     def train_chunk(self, state: TrainState, num_cycles: int) -> tuple[TrainState, dict]:
         """``num_cycles`` cycles (``off_policy.train_chunk``), plus the sustain schedule at the chunk's end."""
         state, metrics = off_policy.train_chunk(state, num_cycles, self.collect_step, self.update, self.config)
-        p = self.new_action_probability(state.env_steps, state.hyper)
+        p = self.new_action_probability(state)
         return state, {
             **metrics,
             "expected_hold": 1.0 / p,
@@ -331,6 +334,8 @@ def plan_sac(cfg: Any, num_envs: int) -> tuple[SacConfig, Hyper]:
         target_entropy=target_entropy,
         adam_eps=number(cfg, "algo.adam_eps", low=0, low_open=True),
         **noise,
+        # A run folder from before the setting existed counted all environments' steps.
+        schedule_clock=choice(cfg, "algo.schedule_clock", hold_schedules.CLOCKS, missing="total"),
     )
     return config, hyper
 

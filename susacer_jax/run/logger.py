@@ -28,6 +28,8 @@ def progress_line(step: int, total: int, steps_per_s: float, eta_s: float, evalu
                   updates: int) -> str:
     """The plain progress line of one evaluation interval."""
     hold = f" | E {metrics['expected_hold']:.2f}" if "expected_hold" in metrics else ""
+    if "behaviour_hold" in metrics:  # a population or a bandit: the envs' mean E beside the target's
+        hold += f" (envs {metrics['behaviour_hold']:.2f})"
     return (
         f"step {step:>9d}/{total} | {steps_per_s:8.0f} steps/s | ETA {format_duration(eta_s)} | "
         f"eval {evaluation['return_mean']:9.2f} ± {evaluation['return_std']:.2f} "

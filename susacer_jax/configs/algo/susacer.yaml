@@ -21,3 +21,13 @@ actor_output_scale: 1.0  # the actor's output kernel is normc times this (1: the
 hidden_sizes: [256, 256]
 activation: tanh
 adam_eps: 1.0e-7
+# Which expected hold each environment acts with (docs/algorithm.md, "Schedules that choose themselves"). linear: E_t
+# above for every environment; population: environment i holds arm i mod K of `arms`; bandit: a sliding-window
+# Thompson sampler moves environment slots between the arms at episode starts. The target policy (the critic's
+# values, the importance weights) keeps the linear schedule's E_t in every case.
+schedule: linear
+schedule_clock: total   # what t and T_E count: total (env steps over all envs), per_env (env steps of one env), updates
+arms: [1, 2, 4, 8]      # the arms' initial expected hold lengths (population, bandit)
+arms_te: 0              # clock time over which every arm falls to 1, as E_t does; 0: the arms keep their E
+bandit_window: 16       # finished episodes per arm that the bandit's posterior remembers
+bandit_floor: 0.1       # probability that a starting episode's arm is drawn uniformly (no arm's evidence goes stale)

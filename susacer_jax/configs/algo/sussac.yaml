@@ -5,6 +5,7 @@
 name: sussac
 e0: 4.0                 # initial expected hold length E_0 (>= 1; 1 is SAC)
 te: 30000               # environment steps over which E_t falls linearly to 1
+schedule_clock: total   # what T_E counts: total (env steps over all envs), per_env (env steps of one env), updates
 hold_limit: 4           # L_max: a new action after this many steps of one (SusACER uses n = 4)
 batch_size: 256
 buffer_size: 1000000    # environment steps stored, over all environments
