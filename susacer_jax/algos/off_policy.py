@@ -130,13 +130,13 @@ def collect_step(env: VecEnv, state, policy: Policy, policy_inputs: Any, p: jax.
     (env_state, sustain_state, episode_return, transition), _, totals = parallel.on_env_shares(
         act, env, (state.env_state, state.sustain, state.episode_return), (policy_inputs, noise, sustain_keys, p)
     )
+    ended = transition.terminated | transition.truncated
     info = {
         "finished_return_sum": totals["finished_return_sum"],
         "finished_episodes": totals["finished_episodes"],
         "new_action_fraction": totals["new_actions"] / env.num_envs,
-        "ended": transition.terminated | transition.truncated,
-        "finished_return": jnp.where(transition.terminated | transition.truncated,
-                                     state.episode_return + transition.reward, 0.0),
+        "ended": ended,
+        "finished_return": jnp.where(ended, state.episode_return + transition.reward, 0.0),
     }
     state = state._replace(
         replay=parallel.keep_split(env, replay.add(state.replay, transition)),
