@@ -9,6 +9,8 @@ import math
 from collections.abc import Collection
 from typing import Any, NamedTuple
 
+import numpy as np
+
 
 class ConfigError(ValueError):
     """A config field has a value the trainer cannot run with; the message is one line naming the field."""
@@ -57,6 +59,17 @@ def cycle_shape(updates_per_step: float, num_envs: int) -> tuple[int, int]:
         f"algo.updates_per_step={updates_per_step} times num_envs={num_envs} must be a whole number of gradient "
         f"steps per vector step, or 1 over a whole number"
     )
+
+
+def updates_done(env_steps, num_envs: int, updates_per_step: float, learning_starts: int) -> np.ndarray:
+    """Gradient steps done by the end of the cycle that ends at each of ``env_steps`` (env steps over all envs,
+    [T]), as the off-policy loop counts them: whole cycles of ``cycle_shape``'s updates, from the first cycle
+    that ends with at least ``learning_starts`` steps stored. Returns [T] int64."""
+    updates_per_cycle, vector_steps_per_cycle = cycle_shape(updates_per_step, num_envs)
+    steps_per_cycle = num_envs * vector_steps_per_cycle
+    first_learning_cycle = max(math.ceil(learning_starts / steps_per_cycle), 1)
+    cycles = np.asarray(env_steps, np.int64) // steps_per_cycle
+    return np.maximum(cycles - first_learning_cycle + 1, 0) * updates_per_cycle
 
 
 class ReplayPlan(NamedTuple):

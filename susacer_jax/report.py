@@ -145,6 +145,24 @@ def _markdown(rows: list[dict], interval: int | None) -> str:
     return "\n".join(lines) + "\n"
 
 
+X_AXES = ("steps", "seconds", "per_env", "updates")
+X_LABELS = {"seconds": "simulated seconds", "per_env": "env steps per environment",
+            "updates": "gradient steps (updates)"}
+
+
+def _along(s: GroupStats, x: str) -> np.ndarray:
+    """A group's evaluation grid on the x axis ``x`` (X_AXES): its steps, simulated seconds, or a sustain
+    schedule's clock (``per_env``, ``updates``: Run.clock), which all of the group's runs must read alike."""
+    if x == "steps":
+        return s.steps
+    if x == "seconds":
+        return s.steps * _seconds_per_step(s)
+    readings = [run.clock(x, s.steps) for run in s.runs]
+    if any(not np.array_equal(readings[0], other) for other in readings[1:]):
+        raise ReportError(f"{s.label}: its runs read the {x} clock differently (num_envs or the replay ratio differ)")
+    return readings[0]
+
+
 def _seconds_per_step(s: GroupStats) -> float:
     """The simulated seconds per step of a group's clock, from its runs' ``seconds`` column."""
     dts = {run.dt for run in s.runs}
@@ -157,8 +175,8 @@ def _seconds_per_step(s: GroupStats) -> float:
 def plot_env(env: str, stats: Sequence[GroupStats], path: Path, title: str | None = None, x: str = "steps") -> Path:
     """Learning curves of one env: the mean over runs per group with the bootstrap 95% interval of the mean as
     a band; the paper's final results, where the runs are of the paper's own env, as labelled horizontal lines
-    (they are at 3e6 steps, whatever the x axis shows). ``x``: "steps" (of the env's own control step) or
-    "seconds" (simulated). Runs ``measuring`` an env_<name> column draw that column (and no paper lines)."""
+    (they are at 3e6 steps, whatever the x axis shows). ``x``: one of X_AXES (``_along``). Runs ``measuring``
+    an env_<name> column draw that column (and no paper lines)."""
     measure = stats[0].runs[0].measure
     fig = figure(8, 5)
     ax = fig.add_subplot()
@@ -166,7 +184,7 @@ def plot_env(env: str, stats: Sequence[GroupStats], path: Path, title: str | Non
     for s in stats:
         label = s.label + (f" [{s.key.backend}]" if len(backends) > 1 else "") + f" (n={len(s.runs)})"
         mean = s.values.mean(axis=0)
-        along = s.steps * _seconds_per_step(s) if x == "seconds" else s.steps
+        along = _along(s, x)
         (line,) = ax.plot(along, mean, label=label, marker="." if len(s.steps) < 30 else None)
         low, high = seed_statistics.mean_interval_band(s.values)
         if len(s.runs) > 1:
@@ -175,8 +193,8 @@ def plot_env(env: str, stats: Sequence[GroupStats], path: Path, title: str | Non
             ax.axhline(s.paper.final_mean, color=line.get_color(), linestyle="--", linewidth=1,
                        label=f"{s.label}: paper final at {scores.PAPER_TOTAL_TIMESTEPS:.0e} steps")
     scaled = any(s.key.time_scale > 1 for s in stats)
-    if x == "seconds":
-        ax.set_xlabel("simulated seconds")
+    if x in X_LABELS:
+        ax.set_xlabel(X_LABELS[x])
     else:
         ax.set_xlabel("steps of the env's own control step (simulated time / its dt)" if scaled else
                       "environment steps")
@@ -328,7 +346,7 @@ def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *,
     written["results.csv"] = write_atomic(out / "results.csv", csv_text(columns, rows))
     written["improvements.csv"] = write_atomic(out / "improvements.csv", csv_text(IMPROVEMENT_COLUMNS, poi_rows))
     command = (f"python -m susacer_jax.report {source}" + "".join(f" --budget {b}" for b in budgets_given)
-               + (" --x seconds" if x == "seconds" else "") + (f" --page {page}" if page else ""))
+               + (f" --x {x}" if x != "steps" else "") + (f" --page {page}" if page else ""))
     intro = ["# Results", "", f"Written by `{command}` from the run folders under `{source}`; do not edit it by "
              "hand, except a reading between the reading markers, which the report keeps.", "", STATISTICS_NOTE,
              "Each table counts only the runs that reached its budget; a run "
@@ -542,9 +560,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="a table per budget (env steps), counting the runs that reached it; repeatable (default: a campaign "
              "root's grid budgets, else one table of every run)",
     )
-    parser.add_argument("--x", choices=("steps", "seconds"), default="steps",
-                        help="the curves' x axis: steps of the env's own control step (default) or simulated "
-                             "seconds (from evaluations.csv's seconds column)")
+    parser.add_argument("--x", choices=X_AXES, default="steps",
+                        help="the curves' x axis: steps of the env's own control step (default), simulated "
+                             "seconds (from evaluations.csv's seconds column), or a sustain schedule's clock: env "
+                             "steps per environment (per_env) or gradient steps (updates)")
     parser.add_argument("--y", metavar="COLUMN", default=RETURN,
                         help="draw the curves of this evaluations.csv column instead (an env_<name> column: "
                              "env_x_velocity on Brax, env_progress on PyBullet, ...); writes <COLUMN>_<env>.png only")

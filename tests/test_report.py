@@ -540,3 +540,42 @@ def test_each_exploration_member_is_compared_with_its_white_baseline(tmp_path):
     assert groups.noise_colour("num_envs=4") == (0.0, "num_envs=4")
     table = "\n".join(report.improvement_table(groups.improvements(stats, total)))
     assert "sac (coloured) over sac, white" in table and "acerac (autocorrelated) over acer" in table
+
+
+def test_runs_read_on_the_schedules_clocks_by_hand(tmp_path):
+    """--x per_env and --x updates: a run's evaluation steps on the clocks of algo.schedule_clock, worked by hand.
+    One env at one update per step learning from 10000 steps; 64 envs at 1/16 update per step (4 per vector
+    step) from the same 10000 (the first learning cycle ends at 157 * 64 = 10048 steps); and 4 envs at 1/4 per step
+    under env.time_scale=10, which trains at 1/40 per step (one update per 10 vector steps) from 1e5 env steps."""
+
+    def run(name, steps, settings, num_envs, time_scale=None):
+        folder = make_run(tmp_path / name / "seed0", algo="susacer", steps=steps, returns=[0.0] * len(steps),
+                          total=steps[-1], e0=4, te=30000, algo_settings=settings, time_scale=time_scale)
+        with open(folder / "config.yaml", "a") as f:
+            f.write(f"num_envs: {num_envs}\n")
+        return records.load_run(folder)
+
+    ratio = {"learning_starts": 10000}
+    one = run("one", [0, 9999, 10000, 40000], {**ratio, "updates_per_step": 1.0}, 1)
+    assert one.clock("total").tolist() == [0, 9999, 10000, 40000]
+    assert one.clock("per_env").tolist() == [0, 9999, 10000, 40000]
+    assert one.clock("updates").tolist() == [0, 0, 1, 30001]
+    flagship = run("flagship", [0, 10047, 10048, 480000, 2011072], {**ratio, "updates_per_step": 0.0625}, 64)
+    assert flagship.clock("per_env").tolist() == pytest.approx([0, 156.984375, 157, 7500, 31423])
+    # cycles 157..k learn, 4 updates each: 2011072 steps = 31423 cycles -> (31423 - 157 + 1) * 4 = 125068
+    assert flagship.clock("updates").tolist() == [0, 0, 4, 4 * (7500 - 157 + 1), 125068]
+    fine = run("fine", [0, 100000, 2000000], {**ratio, "updates_per_step": 0.25}, 4, time_scale=10)
+    assert fine.steps.tolist() == [0, 10000, 200000]  # steps of the env's own control step; env steps are 10x
+    # 2e6 env steps = 50000 cycles of 40; learning from cycle 1e5 / 40 = 2500
+    assert fine.clock("updates").tolist() == [0, 1, 47501]
+    assert fine.clock("per_env").tolist() == [0, 25000, 500000]
+    written = report.write_budget_report([one, flagship], [40000], tmp_path / "out", x="updates")
+    assert written["curves_hopper_pybullet_40000.png"].read_bytes().startswith(PNG_MAGIC)
+    ppo = records.load_run(make_run(tmp_path / "ppo" / "seed0", algo="ppo", steps=[0, 10], returns=[0.0, 1.0],
+                                    total=10))
+    with pytest.raises(records.ReportError, match="no num_envs"):
+        ppo.clock("updates")
+    with open(ppo.path / "config.yaml", "a") as f:
+        f.write("num_envs: 8\n")
+    with pytest.raises(records.ReportError, match="no replay ratio"):
+        records.load_run(ppo.path).clock("updates")

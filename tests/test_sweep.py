@@ -292,6 +292,7 @@ SWEEP_FILES = {
     "tune_ppo": ["algo=ppo"],
     "tune_ppo_entropy": ["algo=ppo"],
     "schedules": ["algo.schedule=bandit"],
+    "schedule_clock": [],
 }
 
 
@@ -313,6 +314,9 @@ def test_a_sweep_file_composes_and_sweeps_real_keys(name):
                 plan_run(compose("config", overrides=[*overrides, f"{key}={value}"]))
     if name != "default":
         assert "seed" in grid, f"{name} sweeps no seeds"
+    if name not in ("default", "tune_ppo"):  # tune_ppo's points are each their own program (its header)
+        # the seeds of a program vmapped as one, as the files' headers promise (not one process per point)
+        assert cfg.hydra.launcher._target_.endswith("VectorizedLauncher"), f"{name} runs its points one by one"
 
 
 # --- the ablation report

@@ -12,7 +12,7 @@ from conftest import TINY, compose_config, counting_traces
 
 from susacer_jax.config import ConfigError
 from susacer_jax.run import loop as train_module
-from susacer_jax.run import programs
+from susacer_jax.run import programs, records
 from susacer_jax.run.plan import plan_run
 
 REPO = Path(__file__).resolve().parents[1]
@@ -97,6 +97,8 @@ def test_run_folder_determinism_and_one_compilation(tmp_path):
     assert summary["final_return"] == pytest.approx(float(rows[-1]["return_mean"]))
     # The first update follows the 50th vector step (200 steps stored): cycles 50..300 learn, one update each.
     assert summary["updates"] == 251
+    # The report's updates clock counts them as the loop did (--x updates, run/records.py).
+    assert records.load_run(run).clock("updates")[-1] == summary["updates"]
     config = yaml.safe_load((run / "config.yaml").read_text())
     assert config["env"]["name"] == "inverted_pendulum" and config["env"]["backend"] == "generalized"
     assert config["seed"] == 3

@@ -20,10 +20,12 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+from omegaconf import OmegaConf
 
 from susacer_jax.analysis.groups import ReportError, config_number
+from susacer_jax.config import ConfigError, updates_done
 from susacer_jax.paths import config_group
-from susacer_jax.time_scale import env_steps_per_budget_step, time_scale_of
+from susacer_jax.time_scale import env_steps_per_budget_step, scaled_config, time_scale_of
 
 EVALUATIONS = "evaluations.csv"
 RETURN = "return_mean"
@@ -110,6 +112,32 @@ class Run:
             return total
         # steps count the env's own control steps, k env steps each; a budget counts env_steps_per_budget_step
         return round(total * env_steps_per_budget_step(self.config) / self.time_scale)
+
+
+    def clock(self, clock: str, steps: np.ndarray | None = None) -> np.ndarray:
+        """``steps`` (default: the run's own; [T] of the env's own control step) read on a sustain schedule's
+        clock (``algo.schedule_clock``, docs/algorithm.md): env steps over all environments (``total``), env
+        steps of one environment (``per_env``), or the gradient steps done by each evaluation (``updates``,
+        counted as the training loop counts them). [T] float64."""
+        env_steps = np.asarray(self.steps if steps is None else steps) * self.time_scale
+        num_envs = config_number(_get(self.config, "num_envs"))
+        if clock == "total":
+            return env_steps.astype(np.float64)
+        if not isinstance(num_envs, int) or num_envs < 1:
+            raise ReportError(f"{self.path / 'config.yaml'}: no num_envs, needed to read the run on the {clock} clock")
+        if clock == "per_env":
+            return env_steps / num_envs
+        if clock != "updates":
+            raise ReportError(f"clock={clock!r} must be one of total, per_env, updates")
+        algo = scaled_config(OmegaConf.create(self.config)).algo
+        if "updates_per_step" not in algo or "learning_starts" not in algo:
+            raise ReportError(f"{self.path / 'config.yaml'}: algo {self.algo} has no replay ratio "
+                              "(algo.updates_per_step, algo.learning_starts) to count its gradient steps")
+        try:
+            done = updates_done(env_steps, num_envs, float(algo.updates_per_step), int(algo.learning_starts))
+        except ConfigError as error:
+            raise ReportError(f"{self.path / 'config.yaml'}: {error}") from None
+        return done.astype(np.float64)
 
 
 def _read_config(folder: Path) -> dict:

@@ -19,6 +19,7 @@
 # the embedded target schedule (E_0 4 to 1 over T_E 3e4).
 defaults:
   - default
+  - override /hydra/launcher: vectorized
 
 hydra:
   sweeper:
