@@ -1,15 +1,14 @@
 # @package _global_
-# Schedules that choose themselves (docs/algorithm.md): ACER, the linear schedule on an E_0 x T_E grid in each clock,
-# a fixed population of time scales and the bandit over them, at the flagship's settings (64 envs, the tuned
-# defaults of the env, 2e6 env steps), 5 seeds per program. The numbers (seed, e0, te) of one command are one
-# vectorised program; schedule and clock fix the program, so each is its own command:
+# Schedules that choose themselves (docs/algorithm.md): ACER, the flagship's linear schedule (E_0 4, T_E 3e4), the
+# linear schedule on a small E_0 x T_E grid with longer T_E (1.2e5 is the paper's schedule carried to 64 envs by
+# learning progress, docs/tuning.md "The schedule's clock"; 3e5 the paper's on Hopper and HalfCheetah), a fixed
+# population of time scales and the bandit over them, at the flagship's settings (64 envs, the tuned defaults of
+# the env, 2e6 env steps), 5 seeds per program, on the default clock (total env steps). The numbers (seed, e0, te)
+# of one command are one vectorised program; the schedule fixes the program, so each is its own command:
 #   python -m susacer_jax.train -m +sweep=schedules env=hopper algo=acer hydra.sweep.dir=results/schedules/hopper-acer
-#   python -m susacer_jax.train -m +sweep=schedules env=hopper algo.e0=2,4 algo.te=30000,300000 \
-#       algo.schedule_clock=total hydra.sweep.dir=results/schedules/hopper-linear-total
-#   python -m susacer_jax.train -m +sweep=schedules env=hopper algo.e0=2,4 algo.te=30000 \
-#       algo.schedule_clock=per_env hydra.sweep.dir=results/schedules/hopper-linear-per_env
-#   python -m susacer_jax.train -m +sweep=schedules env=hopper algo.e0=2,4 algo.te=30000 \
-#       algo.schedule_clock=updates hydra.sweep.dir=results/schedules/hopper-linear-updates
+#   python -m susacer_jax.train -m +sweep=schedules env=hopper hydra.sweep.dir=results/schedules/hopper-default
+#   python -m susacer_jax.train -m +sweep=schedules env=hopper algo.e0=2,4 algo.te=120000,300000 \
+#       hydra.sweep.dir=results/schedules/hopper-linear
 #   python -m susacer_jax.train -m +sweep=schedules env=hopper algo.schedule=population \
 #       hydra.sweep.dir=results/schedules/hopper-population
 #   python -m susacer_jax.train -m +sweep=schedules env=hopper algo.schedule=bandit \

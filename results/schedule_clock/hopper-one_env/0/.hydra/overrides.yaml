@@ -1,0 +1,3 @@
+- seed=0
+- +sweep=schedule_clock
+- env=hopper

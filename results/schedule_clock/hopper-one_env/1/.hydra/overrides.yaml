@@ -1,0 +1,3 @@
+- seed=1
+- +sweep=schedule_clock
+- env=hopper

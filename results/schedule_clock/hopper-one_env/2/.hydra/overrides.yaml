@@ -1,0 +1,3 @@
+- seed=2
+- +sweep=schedule_clock
+- env=hopper
