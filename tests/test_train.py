@@ -171,3 +171,11 @@ def test_paper_experiment_sets_the_papers_settings_per_algorithm(env_name, e0, t
     assert compose_config(f"experiment=paper_{env_name}", "algo.e0=8").algo.e0 == 8
     # Without an experiment the embedded defaults stay.
     assert compose_config(f"env={env_name}").algo.actor_lr == 1e-4
+
+
+@pytest.mark.parametrize("env_name, e0", [("hopper", 2), ("halfcheetah", 4)])
+def test_fine_experiments_give_both_sustained_algorithms_one_schedule(env_name, e0):
+    # configs/protocol/fine_<env>_{susacer,sussac}.yaml: the exploration campaign's sustained members explore alike.
+    for algo in ("susacer", "sussac"):
+        cfg = compose_config(f"experiment=fine_{env_name}", f"algo={algo}")
+        assert (cfg.num_envs, cfg.algo.updates_per_step, cfg.algo.e0, cfg.algo.te) == (4, 0.25, e0, 1e5)

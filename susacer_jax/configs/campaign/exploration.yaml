@@ -14,11 +14,13 @@ finish_runs: false
 keep_checkpoints: false
 overrides: [eval.episodes=5]
 grids:
-  # 1. Brax hopper and halfcheetah at the time-scale campaign's settings, k = 1: ACERAC, SAC, SusSAC, SAC-pink
-  #    beside its SusACER and ACER.
-  - {experiments: [fine_hopper, fine_halfcheetah], algos: [acerac, sac, sussac], seeds: [0, 1, 2], budget: 200000,
-     tag: k1}
-  - {experiments: [fine_hopper, fine_halfcheetah], algos: [sac], seeds: [0, 1, 2], budget: 200000, tag: pink_k1,
+  # 1. Brax hopper, then halfcheetah, at the time-scale campaign's settings, k = 1: ACERAC, SAC, SusSAC, SAC-pink
+  #    beside its SusACER and ACER (one env's table whole before the next).
+  - {experiments: [fine_hopper], algos: [acerac, sac, sussac], seeds: [0, 1, 2], budget: 200000, tag: k1}
+  - {experiments: [fine_hopper], algos: [sac], seeds: [0, 1, 2], budget: 200000, tag: pink_k1,
+     overrides: [algo.noise_beta=1]}
+  - {experiments: [fine_halfcheetah], algos: [acerac, sac, sussac], seeds: [0, 1, 2], budget: 200000, tag: k1}
+  - {experiments: [fine_halfcheetah], algos: [sac], seeds: [0, 1, 2], budget: 200000, tag: pink_k1,
      overrides: [algo.noise_beta=1]}
   # 2. PyBullet at the paper's protocol, 1e5 env steps, evaluated as paper_reduced is: ACERAC on the four tasks.
   - experiments: [paper_hopper, paper_halfcheetah, paper_walker2d, paper_ant]
