@@ -145,22 +145,38 @@ def _markdown(rows: list[dict], interval: int | None) -> str:
     return "\n".join(lines) + "\n"
 
 
-X_AXES = ("steps", "seconds", "per_env", "updates")
+X_AXES = ("steps", "seconds", "per_env", "updates", "wall")
 X_LABELS = {"seconds": "simulated seconds", "per_env": "env steps per environment",
-            "updates": "gradient steps (updates)"}
+            "updates": "gradient steps (updates)", "wall": "wall-clock seconds (mean over the group's runs)"}
 
 
 def _along(s: GroupStats, x: str) -> np.ndarray:
-    """A group's evaluation grid on the x axis ``x`` (X_AXES): its steps, simulated seconds, or a sustain
-    schedule's clock (``per_env``, ``updates``: Run.clock), which all of the group's runs must read alike."""
+    """A group's evaluation grid on the x axis ``x`` (X_AXES): its steps, simulated seconds, a sustain schedule's
+    clock (``per_env``, ``updates``: Run.clock), which all of the group's runs must read alike, or the wall time."""
     if x == "steps":
         return s.steps
     if x == "seconds":
         return s.steps * _seconds_per_step(s)
+    if x == "wall":
+        return _wall_seconds(s)
     readings = [run.clock(x, s.steps) for run in s.runs]
     if any(not np.array_equal(readings[0], other) for other in readings[1:]):
         raise ReportError(f"{s.label}: its runs read the {x} clock differently (num_envs or the replay ratio differ)")
     return readings[0]
+
+
+def _wall_seconds(s: GroupStats) -> np.ndarray:
+    """The mean over a group's runs of the wall-clock seconds each took to reach each step of the group's grid
+    (metrics.csv's wall_s; the points of one vectorised program share theirs)."""
+    walls = []
+    for run in s.runs:
+        if run.wall is None:
+            raise ReportError(f"{run.path}: no metrics.csv with wall_s; draw it with --x steps")
+        wall = np.interp(s.steps, run.steps, run.wall)
+        if np.isnan(wall).any():
+            raise ReportError(f"{run.path}: metrics.csv ends before evaluations.csv; its wall time is not known there")
+        walls.append(wall)
+    return np.mean(walls, axis=0)
 
 
 def _seconds_per_step(s: GroupStats) -> float:
@@ -562,8 +578,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("--x", choices=X_AXES, default="steps",
                         help="the curves' x axis: steps of the env's own control step (default), simulated "
-                             "seconds (from evaluations.csv's seconds column), or a sustain schedule's clock: env "
-                             "steps per environment (per_env) or gradient steps (updates)")
+                             "seconds (from evaluations.csv's seconds column), a sustain schedule's clock (env steps "
+                             "per environment: per_env; gradient steps: updates), or wall-clock seconds (wall, "
+                             "from metrics.csv)")
     parser.add_argument("--y", metavar="COLUMN", default=RETURN,
                         help="draw the curves of this evaluations.csv column instead (an env_<name> column: "
                              "env_x_velocity on Brax, env_progress on PyBullet, ...); writes <COLUMN>_<env>.png only")

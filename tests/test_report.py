@@ -579,3 +579,29 @@ def test_runs_read_on_the_schedules_clocks_by_hand(tmp_path):
         f.write("num_envs: 8\n")
     with pytest.raises(records.ReportError, match="no replay ratio"):
         records.load_run(ppo.path).clock("updates")
+
+
+def test_wall_time_axis_reads_metrics_and_names_what_is_missing(tmp_path):
+    """--x wall: each run's wall_s (metrics.csv, at chunk ends, 0 at step 0, the later rows of a resume winning)
+    at its evaluations, averaged over the group's runs; a run without it is named."""
+    grid = [0, 400, 800]
+    runs = []
+    for seed, walls in ((0, [(400, 10.0), (800, 20.0)]), (1, [(400, 30.0), (800, 99.0), (400, 31.0), (800, 42.0)])):
+        folder = make_run(tmp_path / "acer" / f"seed{seed}", seed=seed, steps=grid, returns=[0.0, 1.0, 2.0],
+                          total=800)
+        rows = "".join(f"{step},0.0,{wall}\n" for step, wall in walls)
+        (folder / "metrics.csv").write_text("step,train_return_mean,wall_s\n" + rows)
+        runs.append(folder)
+    loaded = [records.load_run(p) for p in runs]
+    assert loaded[0].wall.tolist() == [0.0, 10.0, 20.0]
+    assert loaded[1].wall.tolist() == [0.0, 31.0, 42.0]  # the resumed rows win
+    (stats,) = [groups.group_stats(key, group) for key, group in groups.group_runs(loaded).items()]
+    assert report._along(stats, "wall").tolist() == [0.0, 20.5, 31.0]
+    written = report.write_report(loaded, tmp_path / "out", x="wall")
+    assert written["curves_hopper.png"].read_bytes().startswith(PNG_MAGIC)
+    (runs[0] / "metrics.csv").unlink()
+    with pytest.raises(records.ReportError, match="no metrics.csv with wall_s"):
+        report.write_report([records.load_run(runs[0]), loaded[1]], tmp_path / "out2", x="wall")
+    (runs[0] / "metrics.csv").write_text("step,train_return_mean,wall_s\n400,0.0,10.0\n")  # stopped before 800
+    with pytest.raises(records.ReportError, match="ends before evaluations.csv"):
+        report.write_report([records.load_run(runs[0]), loaded[1]], tmp_path / "out3", x="wall")

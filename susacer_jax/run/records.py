@@ -28,6 +28,7 @@ from susacer_jax.paths import config_group
 from susacer_jax.time_scale import env_steps_per_budget_step, scaled_config, time_scale_of
 
 EVALUATIONS = "evaluations.csv"
+METRICS = "metrics.csv"
 RETURN = "return_mean"
 REQUIRED_COLUMNS = ("step", RETURN)
 ENV_COLUMN_PREFIX = "env_"  # the env's own parts of its steps (run/folder.py)
@@ -63,6 +64,9 @@ class Run:
     # where a row lacks one (rows written before the column existed)
     columns: dict = field(default_factory=dict, repr=False)
     measure: str = RETURN  # what ``returns`` holds: the return, or the env_<name> column ``measuring`` chose
+    # wall-clock seconds since the run began at each of ``steps`` (metrics.csv's wall_s, over resumes too; 0 at
+    # step 0), [T]; None where the folder has no metrics.csv. NaN past its last metrics row.
+    wall: np.ndarray | None = field(default=None, repr=False)
 
     def measuring(self, column: str) -> Run:
         """This run with ``returns`` replaced by one of its env_<name> columns (``--y``), every row of it."""
@@ -194,6 +198,29 @@ def _read_evaluations(path: Path) -> tuple[np.ndarray, np.ndarray, float | None,
     return np.asarray(steps, dtype=np.int64), np.asarray(returns, dtype=np.float64), seconds_per_step, columns
 
 
+def _read_wall(path: Path, env_steps: np.ndarray) -> np.ndarray | None:
+    """The wall-clock seconds of metrics.csv (``wall_s`` at the end of each chunk, carried over resumes) at each of
+    ``env_steps``, linear between its rows and from 0 at step 0; None where there is no metrics.csv (or it has no
+    wall_s). A resumed run's rows that go back in steps: the later rows win, as in evaluations.csv."""
+    if not path.is_file():
+        return None
+    points: list[tuple[int, float]] = []
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        if not {"step", "wall_s"} <= set(reader.fieldnames or []):
+            return None  # a metrics.csv from before wall_s was logged
+        for line, row in enumerate(reader, start=2):
+            try:
+                step, wall = int(float(row["step"])), float(row["wall_s"])
+            except (TypeError, ValueError):
+                raise ReportError(f"{path}:{line}: step/wall_s not numbers: {row}") from None
+            while points and points[-1][0] >= step:
+                points.pop()
+            points.append((step, wall))
+    steps, walls = zip(*[(0, 0.0), *points], strict=True)
+    return np.interp(env_steps, steps, walls, right=np.nan)
+
+
 def _check_row(path: Path, line: int, header: list[str], row: dict) -> None:
     """A row of evaluations.csv must have one field per column, each a number or empty (a column the run did not
     have yet). A cut row (``3008,24.064,1``) would otherwise be read as a wrong return: the report stops at it."""
@@ -223,6 +250,7 @@ def load_run(path) -> Run:
         folder = folder.parent
     config = _read_config(folder)
     steps, returns, seconds_per_step, columns = _read_evaluations(folder / EVALUATIONS)
+    wall = _read_wall(folder / METRICS, steps)
     try:
         k = time_scale_of(config)
         env_steps_per_budget_step(config)  # checks keep_in_seconds
@@ -240,7 +268,7 @@ def load_run(path) -> Run:
     if total is not None and not isinstance(total, int | float):
         raise ReportError(f"{folder}: total_timesteps is not a number: {total!r}")
     run = Run(path=folder, config=config, steps=steps, returns=returns, finished=False, summary=summary, dt=dt,
-              columns=columns)
+              columns=columns, wall=wall)
     budget = run.total_timesteps
     return dataclasses.replace(run, finished=summary is not None and (budget is None or steps[-1] >= budget))
 
