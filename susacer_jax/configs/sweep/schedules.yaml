@@ -13,7 +13,8 @@
 #       hydra.sweep.dir=results/schedules/hopper-population
 #   python -m susacer_jax.train -m +sweep=schedules env=hopper algo.schedule=bandit \
 #       hydra.sweep.dir=results/schedules/hopper-bandit
-#   python -m susacer_jax.report results/schedules --out /tmp/schedules
+#   python -m susacer_jax.report results/schedules --out /tmp/schedules        # at equal env steps
+#   python -m susacer_jax.report results/schedules --x wall --out /tmp/wall    # at equal wall time
 # (env=ant and env=halfcheetah the same). population and bandit keep the embedded arms [1, 2, 4, 8], undecayed, and
 # the embedded target schedule (E_0 4 to 1 over T_E 3e4).
 defaults:
