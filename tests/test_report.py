@@ -536,6 +536,12 @@ def test_each_exploration_member_is_compared_with_its_white_baseline(tmp_path):
         ("sussac", "algo.noise_beta=1", "sustained", "sac", "algo.noise_beta=1"): 1.0,
         ("sussac", "algo.noise_beta=1", "coloured", "sussac", "algo.noise_beta=0"): 1.0,
     }
+    # SusSAC's runs all white (its setting names no noise_beta) against SAC's, which differ in it: its white runs
+    white = [run for run in runs if not (run.algo == "sussac" and run.config["algo"]["noise_beta"] == 1)]
+    stats_white = [groups.group_stats(key, members) for key, members in groups.group_runs(white).items()]
+    assert {(r["algo"], r["setting"], r["baseline_setting"]): r["final_poi"]
+            for r in groups.improvements(stats_white, total) if r["algo"] == "sussac"} == {
+        ("sussac", "", "algo.noise_beta=0"): 0.0}
     assert groups.noise_colour("algo.noise_beta=2.0 num_envs=4") == (2.0, "num_envs=4")
     assert groups.noise_colour("num_envs=4") == (0.0, "num_envs=4")
     table = "\n".join(report.improvement_table(groups.improvements(stats, total)))

@@ -406,9 +406,13 @@ def improvements(stats: Sequence[GroupStats], budget: int) -> list[dict]:
     by_key = {(s.key.env, s.key.backend, s.key.time_scale, s.key.setting, s.key.algo): s for s in stats}
     rows = []
     for (env, backend, k, setting, algo), ours in by_key.items():
-        baselines = [(plain, setting, member) for member_algo, plain, member in IMPROVEMENT_PAIRS
-                     if algo == member_algo]
-        beta, rest = noise_colour(setting)
+        # the plain learner with the same noise and other settings (its setting may name a noise_beta that ours
+        # does not, where only its own runs differ in it)
+        colour = noise_colour(setting)
+        baselines = [(plain, other, member) for member_algo, plain, member in IMPROVEMENT_PAIRS if algo == member_algo
+                     for (e, b, kk, other, a) in by_key
+                     if (e, b, kk, a) == (env, backend, k, plain) and noise_colour(other) == colour]
+        beta, rest = colour
         if beta > 0:  # against the same algorithm's white-noise runs with the same other settings
             baselines += [(algo, other, "coloured") for (e, b, kk, other, a) in by_key
                           if (e, b, kk, a) == (env, backend, k, algo) and noise_colour(other) == (0.0, rest)]
