@@ -61,15 +61,20 @@ def cycle_shape(updates_per_step: float, num_envs: int) -> tuple[int, int]:
     )
 
 
+def first_learning_cycle(learning_starts: int, steps_per_cycle: int) -> int:
+    """The first cycle (counted from 1) that learns: the first to end with at least ``learning_starts`` env steps
+    stored (``off_policy.cycle``)."""
+    return max(math.ceil(learning_starts / steps_per_cycle), 1)
+
+
 def updates_done(env_steps, num_envs: int, updates_per_step: float, learning_starts: int) -> np.ndarray:
     """Gradient steps done by the end of the cycle that ends at each of ``env_steps`` (env steps over all envs,
     [T]), as the off-policy loop counts them: whole cycles of ``cycle_shape``'s updates, from the first cycle
     that ends with at least ``learning_starts`` steps stored. Returns [T] int64."""
     updates_per_cycle, vector_steps_per_cycle = cycle_shape(updates_per_step, num_envs)
     steps_per_cycle = num_envs * vector_steps_per_cycle
-    first_learning_cycle = max(math.ceil(learning_starts / steps_per_cycle), 1)
     cycles = np.asarray(env_steps, np.int64) // steps_per_cycle
-    return np.maximum(cycles - first_learning_cycle + 1, 0) * updates_per_cycle
+    return np.maximum(cycles - first_learning_cycle(learning_starts, steps_per_cycle) + 1, 0) * updates_per_cycle
 
 
 class ReplayPlan(NamedTuple):
@@ -100,7 +105,7 @@ def plan_replay(cfg: Any, num_envs: int, window: int, window_field: str = "algo.
     updates_per_cycle, vector_steps_per_cycle = cycle_shape(updates_per_step, num_envs)
     steps_per_cycle = num_envs * vector_steps_per_cycle
     # Learning starts at the first cycle that ends with at least learning_starts steps stored.
-    rows_at_start = min(max(math.ceil(learning_starts / steps_per_cycle), 1) * vector_steps_per_cycle,
+    rows_at_start = min(first_learning_cycle(learning_starts, steps_per_cycle) * vector_steps_per_cycle,
                         capacity_per_env)
     if rows_at_start < window:
         raise ConfigError(

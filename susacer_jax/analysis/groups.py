@@ -399,6 +399,13 @@ def noise_colour(setting: str) -> tuple[float, str]:
     return beta, COLOURED.sub("", setting).strip()
 
 
+def _coloured_settings(by_key: dict, place: tuple, learner: str, colour: tuple[float, str]) -> list[str]:
+    """The settings of ``learner``'s groups at ``place`` (env, backend, k) with this noise colour (``noise_colour``);
+    a setting may name a noise_beta that another algorithm's does not, where only this learner's runs differ in it."""
+    return [setting for (*at, setting, algo) in by_key if (*at, algo) == (*place, learner)
+            and noise_colour(setting) == colour]
+
+
 def improvements(stats: Sequence[GroupStats], budget: int) -> list[dict]:
     """Per env and k, the probability that a run of each exploration member beats a run of its white baseline
     (final result and AULC; ``IMPROVEMENT_PAIRS``, ``noise_colour``), with percentile-bootstrap 95% intervals
@@ -406,16 +413,14 @@ def improvements(stats: Sequence[GroupStats], budget: int) -> list[dict]:
     by_key = {(s.key.env, s.key.backend, s.key.time_scale, s.key.setting, s.key.algo): s for s in stats}
     rows = []
     for (env, backend, k, setting, algo), ours in by_key.items():
-        # the plain learner with the same noise and other settings (its setting may name a noise_beta that ours
-        # does not, where only its own runs differ in it)
+        place = (env, backend, k)
         colour = noise_colour(setting)
+        # the plain learner with the same noise and other settings
         baselines = [(plain, other, member) for member_algo, plain, member in IMPROVEMENT_PAIRS if algo == member_algo
-                     for (e, b, kk, other, a) in by_key
-                     if (e, b, kk, a) == (env, backend, k, plain) and noise_colour(other) == colour]
+                     for other in _coloured_settings(by_key, place, plain, colour)]
         beta, rest = colour
         if beta > 0:  # against the same algorithm's white-noise runs with the same other settings
-            baselines += [(algo, other, "coloured") for (e, b, kk, other, a) in by_key
-                          if (e, b, kk, a) == (env, backend, k, algo) and noise_colour(other) == (0.0, rest)]
+            baselines += [(algo, other, "coloured") for other in _coloured_settings(by_key, place, algo, (0.0, rest))]
         for plain, plain_setting, member in baselines:
             theirs = by_key.get((env, backend, k, plain_setting, plain))
             if theirs is None:

@@ -24,6 +24,7 @@ from omegaconf import OmegaConf
 
 from susacer_jax.analysis.groups import ReportError, config_number
 from susacer_jax.config import ConfigError, updates_done
+from susacer_jax.core.hold_schedules import CLOCKS
 from susacer_jax.paths import config_group
 from susacer_jax.time_scale import env_steps_per_budget_step, scaled_config, time_scale_of
 
@@ -117,7 +118,6 @@ class Run:
         # steps count the env's own control steps, k env steps each; a budget counts env_steps_per_budget_step
         return round(total * env_steps_per_budget_step(self.config) / self.time_scale)
 
-
     def clock(self, clock: str, steps: np.ndarray | None = None) -> np.ndarray:
         """``steps`` (default: the run's own; [T] of the env's own control step) read on a sustain schedule's
         clock (``algo.schedule_clock``, docs/algorithm.md): env steps over all environments (``total``), env
@@ -132,7 +132,7 @@ class Run:
         if clock == "per_env":
             return env_steps / num_envs
         if clock != "updates":
-            raise ReportError(f"clock={clock!r} must be one of total, per_env, updates")
+            raise ReportError(f"clock={clock!r} must be one of {', '.join(CLOCKS)}")
         algo = scaled_config(OmegaConf.create(self.config)).algo
         if "updates_per_step" not in algo or "learning_starts" not in algo:
             raise ReportError(f"{self.path / 'config.yaml'}: algo {self.algo} has no replay ratio "
