@@ -260,13 +260,39 @@ def improvement_table(rows: list[dict]) -> list[str]:
     head = ["env", "budget", "P(algo beats baseline)", "runs", "final result [95% CI]", "AULC [95% CI]"]
     lines = [_cells(head), "|" + "|".join("---" for _ in head) + "|"]
     for r in rows:
-        scale = f", k={r['time_scale']}" if r["time_scale"] > 1 else ""
-        scale += f", {r['setting']}" if r["setting"] else ""
-        baseline = r["baseline"] + (", white" if r["member"] == "coloured" else "")
-        lines.append(_cells([f"{r['env']} ({r['backend']}{scale})", r["budget"],
-                             f"{r['algo']} ({r['member']}) over {baseline}", f"{r['runs']} vs {r['baseline_runs']}",
+        lines.append(_cells([f"{r['env']} ({r['backend']}{_place_text(r)})", r["budget"],
+                             f"{r['algo']} ({r['member']}) over {_baseline_text(r)}",
+                             f"{r['runs']} vs {r['baseline_runs']}",
                              _poi_text(r, "final"), _poi_text(r, "aulc")]))
     return lines
+
+
+def welch_table(rows: list[dict]) -> list[str]:
+    """Welch's t beside each improvement row: the gap between the means, its one-sided p-values (the member ahead;
+    behind) and the smallest true gap the test at 5% finds with 80% power given these runs' spreads."""
+    head = ["env", "budget", "algo against baseline", "runs", "final: gap (p ahead, p behind)", "final: detectable",
+            "AULC: gap (p ahead, p behind)", "AULC: detectable"]
+    lines = [_cells(head), "|" + "|".join("---" for _ in head) + "|"]
+    for r in rows:
+        cells = []
+        for name in ("final", "aulc"):
+            gap, ahead, behind, detectable = (r[f"{name}_welch_{part}"]
+                                               for part in ("gap", "p_ahead", "p_behind", "detectable"))
+            cells += [f"{gap:+.0f}" + ("" if ahead is None else f" ({ahead:.3f}, {behind:.3f})"),
+                      "" if detectable is None else f"{detectable:.0f}"]
+        lines.append(_cells([f"{r['env']} ({r['backend']}{_place_text(r)})", r["budget"],
+                             f"{r['algo']} against {_baseline_text(r)}", f"{r['runs']} vs {r['baseline_runs']}",
+                             *cells]))
+    return lines
+
+
+def _place_text(row: dict) -> str:
+    scale = f", k={row['time_scale']}" if row["time_scale"] > 1 else ""
+    return scale + (f", {row['setting']}" if row["setting"] else "")
+
+
+def _baseline_text(row: dict) -> str:
+    return row["baseline"] + (", white" if row["member"] == "coloured" else "")
 
 
 def _poi_text(row: dict, name: str) -> str:
@@ -328,7 +354,11 @@ def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *,
                                  for r in waiting), ""]
         if poi:
             body += ["Probability of improvement (a run of the first algorithm beats a run of the second):", "",
-                     *improvement_table(poi), ""]
+                     *improvement_table(poi), "",
+                     "Welch's one-sided t-test beside it (secondary): the gap between the means, the p-values that "
+                     "the member's mean is above its baseline's and below, and the smallest true gap the test at 5% "
+                     "finds with 80% power given these runs' spreads (sample std, ddof 1):", "", *welch_table(poi),
+                     ""]
         scale_rows = time_scale_rows(stats)
         if scale_rows:
             body += ["Return against the control step's fineness k, at the same simulated time (a budget counts "

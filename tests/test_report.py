@@ -353,9 +353,16 @@ def test_budget_report_counts_runs_that_reached_each_budget_and_labels_the_paper
     # Finals 900 700 800 against 500 600 950: wins 2 + 2 + 2 of 9 pairs.
     assert (poi["budget"], poi["algo"], poi["baseline"]) == ("100000", "susacer", "acer")
     assert float(poi["final_poi"]) == pytest.approx(6 / 9)
+    # Welch's t beside it: means 800 and 683.3 (a gap of +117) and the p-values of scipy's one-sided test.
+    from scipy import stats as scipy_stats
+    welch = scipy_stats.ttest_ind([900, 700, 800], [500, 600, 950], equal_var=False, alternative="greater")
+    assert float(poi["final_welch_gap"]) == pytest.approx(800 - 2050 / 3)
+    assert float(poi["final_welch_p_ahead"]) == pytest.approx(welch.pvalue)
+    assert float(poi["final_welch_p_behind"]) == pytest.approx(1 - welch.pvalue)
     text = page.read_text()
     assert "Not yet at 300000 steps (left out here): hopper-susacer (pybullet) seed 2 (at 100000)" in text
     assert "at the paper's budget (3e6 steps, not 100000)" in text and "| 3000000 | 2551 ± 67 |" in text
+    assert f"| susacer against acer | 3 vs 3 | +117 ({welch.pvalue:.3f}, {1 - welch.pvalue:.3f}) |" in text
     assert (page.parent / "results" / "curves_hopper_pybullet_100000.png").read_bytes().startswith(PNG_MAGIC)
     assert "](results/curves_hopper_pybullet_300000.png)" in text
 

@@ -43,3 +43,22 @@ def test_the_published_power_figures_and_the_detectable_gap():
     gaps = [seed_statistics.detectable_gap(1.0, 1.0, n) for n in (3, 5, 7, 13)]
     assert gaps == sorted(gaps, reverse=True)
     assert gaps[1] > (stats.norm.ppf(0.95) + stats.norm.ppf(0.8)) * np.sqrt(2 / 5)
+
+
+def test_welch_summary_by_hand_and_the_gap_unequal_seeds_detect():
+    # 3 runs against 4: the gap of the means, the t statistic and Welch's degrees of freedom by hand.
+    x, y = np.array([900.0, 700, 800]), np.array([500.0, 600, 950, 650])
+    vx, vy = x.var(ddof=1) / 3, y.var(ddof=1) / 4  # 10000/3 and 37500/4
+    t = (800.0 - 675.0) / np.sqrt(vx + vy)
+    df = (vx + vy) ** 2 / (vx**2 / 2 + vy**2 / 3)
+    summary = seed_statistics.welch_summary(x, y)
+    assert summary["gap"] == 125.0
+    assert summary["p_ahead"] == pytest.approx(stats.t.sf(t, df), rel=1e-12)
+    assert summary["p_behind"] == pytest.approx(stats.t.cdf(t, df), rel=1e-9)
+    # The detectable gap is the one the test finds with 80% power at these spreads and seeds (3 and 4).
+    assert seed_statistics.welch_power(summary["detectable"], 100.0, np.sqrt(37500.0), 3, 4) == pytest.approx(0.8)
+    # With as many seeds on each side it is detectable_gap's equal-seed answer.
+    assert seed_statistics.detectable_gap(100.0, 200.0, 5, n_y=5) == seed_statistics.detectable_gap(100.0, 200.0, 5)
+    # One run on a side: no test and no detectable gap, only the gap.
+    one = seed_statistics.welch_summary(x[:1], y)
+    assert one["gap"] == 225.0 and all(np.isnan(one[k]) for k in ("p_ahead", "p_behind", "detectable"))

@@ -382,7 +382,9 @@ def table_row(stats: GroupStats) -> dict:
 
 IMPROVEMENT_COLUMNS = ("env", "backend", "time_scale", "setting", "budget", "algo", "member", "baseline",
                        "baseline_setting", "runs", "baseline_runs", "final_poi", "final_poi_low", "final_poi_high",
-                       "aulc_poi", "aulc_poi_low", "aulc_poi_high")
+                       "aulc_poi", "aulc_poi_low", "aulc_poi_high",
+                       *(f"{name}_welch_{part}" for name in ("final", "aulc")
+                         for part in ("gap", "p_ahead", "p_behind", "detectable")))
 # The temporally-correlated exploration family, each member against its white baseline: an algorithm with sustain
 # or autocorrelated noise against the plain algorithm of the same learner (same setting), and coloured noise
 # (algo.noise_beta > 0) against the same algorithm and setting with white noise (algo.noise_beta=0).
@@ -409,7 +411,8 @@ def _coloured_settings(by_key: dict, place: tuple, learner: str, colour: tuple[f
 def improvements(stats: Sequence[GroupStats], budget: int) -> list[dict]:
     """Per env and k, the probability that a run of each exploration member beats a run of its white baseline
     (final result and AULC; ``IMPROVEMENT_PAIRS``, ``noise_colour``), with percentile-bootstrap 95% intervals
-    (each group's runs resampled on their own)."""
+    (each group's runs resampled on their own), and Welch's t-test beside it (``seed_statistics.welch_summary``:
+    the gap between the means, a one-sided p-value each way, the gap these spreads could detect)."""
     by_key = {(s.key.env, s.key.backend, s.key.time_scale, s.key.setting, s.key.algo): s for s in stats}
     rows = []
     for (env, backend, k, setting, algo), ours in by_key.items():
@@ -432,6 +435,9 @@ def improvements(stats: Sequence[GroupStats], budget: int) -> list[dict]:
                 low, high = seed_statistics.improvement_interval(x, y)
                 row |= {f"{name}_poi": float(seed_statistics.probability_of_improvement(x, y)),
                         f"{name}_poi_low": _nan_to_none(low), f"{name}_poi_high": _nan_to_none(high)}
+                # Welch's t beside P: a secondary test, with the gap these runs' spreads could detect
+                row |= {f"{name}_welch_{part}": _nan_to_none(value)
+                        for part, value in seed_statistics.welch_summary(x, y).items()}
             rows.append(row)
     return rows
 

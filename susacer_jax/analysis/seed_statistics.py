@@ -95,10 +95,25 @@ def welch_power(gap: float, std_x: float, std_y: float, n_x: int, n_y: int, alph
     return float(stats.nct.sf(critical, df, gap / scale))
 
 
-def detectable_gap(std_x: float, std_y: float, n: int, alpha: float = ALPHA, power: float = POWER) -> float:
+def detectable_gap(std_x: float, std_y: float, n: int, alpha: float = ALPHA, power: float = POWER,
+                   n_y: int | None = None) -> float:
     """The smallest true gap between two means that the one-sided Welch test at ``alpha`` detects with probability
-    ``power`` from ``n`` runs of each (``welch_power`` solved for the gap)."""
+    ``power`` from ``n`` runs of ``x`` and ``n_y`` (default ``n``) of ``y`` (``welch_power`` solved for the gap)."""
     from scipy.optimize import brentq
 
-    scale = np.sqrt((std_x**2 + std_y**2) / n)
-    return float(brentq(lambda gap: welch_power(gap, std_x, std_y, n, n, alpha) - power, 0.0, 20 * scale))
+    n_y = n if n_y is None else n_y
+    scale = np.sqrt(std_x**2 / n + std_y**2 / n_y)
+    return float(brentq(lambda gap: welch_power(gap, std_x, std_y, n, n_y, alpha) - power, 0.0, 20 * scale))
+
+
+def welch_summary(x: np.ndarray, y: np.ndarray) -> dict[str, float]:
+    """Welch's t-test between two groups of runs, ``x`` [n_x] and ``y`` [n_y]: ``gap`` (mean of x minus mean of y),
+    ``p_ahead`` and ``p_behind`` (one-sided p-values that x's mean is above y's, and below), and ``detectable``
+    (the smallest true gap the one-sided test at 5% finds with 80% power, given the two samples' standard
+    deviations, ddof 1); the p-values are nan as ``welch_p`` makes them, ``detectable`` nan likewise."""
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    p_ahead, p_behind = welch_p(x, y), welch_p(y, x)
+    detectable = float("nan")
+    if not np.isnan(p_ahead):
+        detectable = detectable_gap(float(x.std(ddof=1)), float(y.std(ddof=1)), x.size, n_y=y.size)
+    return {"gap": float(x.mean() - y.mean()), "p_ahead": p_ahead, "p_behind": p_behind, "detectable": detectable}
