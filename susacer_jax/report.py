@@ -257,14 +257,22 @@ def write_curves(runs: Sequence[Run], column: str, out_dir, interval: int | None
 
 
 def improvement_table(rows: list[dict]) -> list[str]:
-    head = ["env", "budget", "P(algo beats baseline)", "runs", "final result [95% CI]", "AULC [95% CI]"]
+    """The exploration family, a row per member against its white baseline (``improvements``' rows, each place
+    together): the two groups' mean final result and AULC, and P(a member's run beats a baseline run) on each."""
+    head = ["env", "budget", "algo (member) over baseline", "runs", "final, mean: algo, baseline", "final: P [95% CI]",
+            "AULC, mean: algo, baseline", "AULC: P [95% CI]"]
     lines = [_cells(head), "|" + "|".join("---" for _ in head) + "|"]
     for r in rows:
         lines.append(_cells([f"{r['env']} ({r['backend']}{_place_text(r)})", r["budget"],
                              f"{r['algo']} ({r['member']}) over {_baseline_text(r)}",
                              f"{r['runs']} vs {r['baseline_runs']}",
-                             _poi_text(r, "final"), _poi_text(r, "aulc")]))
+                             _means_text(r, "final"), _poi_text(r, "final"),
+                             _means_text(r, "aulc"), _poi_text(r, "aulc")]))
     return lines
+
+
+def _means_text(row: dict, name: str) -> str:
+    return f"{row[f'{name}_mean']:.0f}, {row[f'{name}_baseline_mean']:.0f}"
 
 
 def welch_table(rows: list[dict]) -> list[str]:
@@ -353,7 +361,9 @@ def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *,
                      + ", ".join(f"{r.path.parent.name} ({r.backend}) seed {r.seed} (at {int(r.steps[-1])})"
                                  for r in waiting), ""]
         if poi:
-            body += ["Probability of improvement (a run of the first algorithm beats a run of the second):", "",
+            body += ["The exploration family, each member against its white baseline, place by place (env, "
+                     "backend, k): the mean of each group and the probability of improvement, P (a run of the "
+                     "first algorithm beats a run of the second):", "",
                      *improvement_table(poi), "",
                      "Welch's one-sided t-test beside it (secondary): the gap between the means, the p-values that "
                      "the member's mean is above its baseline's and below, and the smallest true gap the test at 5% "

@@ -551,8 +551,15 @@ def test_each_exploration_member_is_compared_with_its_white_baseline(tmp_path):
         ("sussac", "", "algo.noise_beta=0"): 0.0}
     assert groups.noise_colour("algo.noise_beta=2.0 num_envs=4") == (2.0, "num_envs=4")
     assert groups.noise_colour("num_envs=4") == (0.0, "num_envs=4")
+    # One place: the ACER family before the SAC family, sustained before autocorrelated before coloured.
+    assert [(r["algo"], r["member"], r["setting"]) for r in groups.improvements(stats, total)] == [
+        ("acerac", "autocorrelated", ""), ("sussac", "sustained", "algo.noise_beta=0"),
+        ("sussac", "sustained", "algo.noise_beta=1"), ("sac", "coloured", "algo.noise_beta=1"),
+        ("sussac", "coloured", "algo.noise_beta=1")]
     table = "\n".join(report.improvement_table(groups.improvements(stats, total)))
     assert "sac (coloured) over sac, white" in table and "acerac (autocorrelated) over acer" in table
+    # each row names both groups' means: acerac 3 4 5 (mean 4) against acer 1 2 4 (7/3)
+    assert "| acerac (autocorrelated) over acer | 3 vs 3 | 4, 2 | 0.83 [" in table
 
 
 def test_runs_read_on_the_schedules_clocks_by_hand(tmp_path):

@@ -382,7 +382,8 @@ def table_row(stats: GroupStats) -> dict:
 
 IMPROVEMENT_COLUMNS = ("env", "backend", "time_scale", "setting", "budget", "algo", "member", "baseline",
                        "baseline_setting", "runs", "baseline_runs", "final_poi", "final_poi_low", "final_poi_high",
-                       "aulc_poi", "aulc_poi_low", "aulc_poi_high",
+                       "aulc_poi", "aulc_poi_low", "aulc_poi_high", "final_mean", "final_baseline_mean",
+                       "aulc_mean", "aulc_baseline_mean",
                        *(f"{name}_welch_{part}" for name in ("final", "aulc")
                          for part in ("gap", "p_ahead", "p_behind", "detectable")))
 # The temporally-correlated exploration family, each member against its white baseline: an algorithm with sustain
@@ -391,6 +392,8 @@ IMPROVEMENT_COLUMNS = ("env", "backend", "time_scale", "setting", "budget", "alg
 IMPROVEMENT_PAIRS = (("susacer", "acer", "sustained"), ("sussac", "sac", "sustained"),
                      ("acerac", "acer", "autocorrelated"))
 COLOURED = re.compile(r"(?:^| )algo\.noise_beta=([^ ]+)")
+MEMBER_ORDER = ("sustained", "autocorrelated", "coloured")
+PLAIN_LEARNER = {member_algo: plain for member_algo, plain, _ in IMPROVEMENT_PAIRS}
 
 
 def noise_colour(setting: str) -> tuple[float, str]:
@@ -433,13 +436,23 @@ def improvements(stats: Sequence[GroupStats], budget: int) -> list[dict]:
                    "baseline_runs": len(theirs.runs)}
             for name, x, y in (("final", ours.finals, theirs.finals), ("aulc", ours.aulcs, theirs.aulcs)):
                 low, high = seed_statistics.improvement_interval(x, y)
-                row |= {f"{name}_poi": float(seed_statistics.probability_of_improvement(x, y)),
+                row |= {f"{name}_mean": float(np.mean(x)), f"{name}_baseline_mean": float(np.mean(y)),
+                        f"{name}_poi": float(seed_statistics.probability_of_improvement(x, y)),
                         f"{name}_poi_low": _nan_to_none(low), f"{name}_poi_high": _nan_to_none(high)}
                 # Welch's t beside P: a secondary test, with the gap these runs' spreads could detect
                 row |= {f"{name}_welch_{part}": _nan_to_none(value)
                         for part, value in seed_statistics.welch_summary(x, y).items()}
             rows.append(row)
-    return rows
+    return sorted(rows, key=_improvement_order)
+
+
+def _improvement_order(row: dict):
+    """Each place (env, backend, k) together; within it the ACER family, then the SAC family (the plain learner of
+    each member), sustained before autocorrelated before coloured."""
+    learner = PLAIN_LEARNER.get(row["algo"], row["algo"]) if row["member"] == "coloured" else row["baseline"]
+    rank = ALGO_ORDER.index(learner) if learner in ALGO_ORDER else len(ALGO_ORDER)
+    return (row["env"], row["backend"], row["time_scale"], rank, MEMBER_ORDER.index(row["member"]), row["setting"],
+            row["algo"])
 
 
 # --- time scales (env.time_scale): the same task at k times finer control
