@@ -188,11 +188,15 @@ def run_sweep(
     log: Callable[[str], Any] = print,
     overrides: Sequence[Sequence[str]] | None = None,
     summary_dir: str | os.PathLike | None = None,
+    resume: bool = False,
 ) -> list[dict[str, Any]]:
     """Run every config (one sweep point each) into its run folder; returns one summary dict per point.
 
     ``overrides``: per point, what distinguishes it (Hydra's job overrides; default: the config keys that vary).
     ``summary_dir``: where sweep_summary.{json,csv} go (default: the run folders' common parent).
+    ``resume`` (``sweep.resume``): continue the sweep in the same folders instead of starting it again
+    (:func:`piece_start`): a piece whose points have all reached the budget is skipped, one whose points all have
+    checkpoints continues from them as one vmapped program, as the uninterrupted sweep would have run.
     A point's summary has ``status`` "completed", "stopped" (``checkpoint.stop_after``: resume its folder) or
     "diverged" (then ``error`` says where and why).
     """
@@ -244,10 +248,15 @@ def run_sweep(
             log(f"sweep program {program.index}: backend {backend} steps on the host and cannot be "
                 f"vectorised; its {len(program.points)} points run one at a time")
             for point in program.points:
-                summary = train(cfgs[point], run_dirs[point], log=log)
+                start_as = piece_start([point], cfgs, run_dirs, program.plan.env_steps, backend) if resume else FRESH
+                if start_as == DONE:
+                    record(point, program, {"status": "completed", **_summary_of(run_dirs[point])})
+                    continue
+                cfg = _resumed(cfgs[point], run_dirs[point]) if start_as == RESUME else cfgs[point]
+                summary = train(cfg, run_dirs[point], log=log)
                 record(point, program, {"status": _status(summary), **summary})
             continue
-        _run_program(program, cfgs, run_dirs, overrides, max_parallel, log, record)
+        _run_program(program, cfgs, run_dirs, overrides, max_parallel, log, record, resume)
 
     total = time.perf_counter() - start
     done = [s for s in summaries if s is not None and s.get("status") == "completed"]
@@ -278,7 +287,58 @@ def _status(summary: dict) -> str:
     return "stopped" if "stopped_at" in summary else "completed"
 
 
-def _run_program(program, cfgs, run_dirs, overrides, max_parallel, log, record) -> None:
+FRESH, RESUME, DONE = "fresh", "resume", "done"
+# What a resumed sweep may give otherwise than the run it continues (as resume=RUN_DIR allows), and its own nodes.
+RESUME_FREE = (*SWEEP_NODES, "resume", "total_timesteps", "logger", "checkpoint")
+
+
+def piece_start(points: Sequence[int], cfgs, run_dirs, env_steps: int, backend: str) -> str:
+    """How a resumed sweep starts a piece's ``points``: ``DONE`` when every point's run has reached ``env_steps``
+    (its summary.json), ``RESUME`` when every point has a checkpoint (they continue together, so the newest ones
+    must be at one step: ``run.loop`` checks), ``FRESH`` when none has either. A point whose run folder holds
+    another config than this sweep gives it (other than ``RESUME_FREE``), or a piece whose points are not all at one
+    of these, stops the sweep with one line."""
+    from susacer_jax.run import checkpoint
+    from susacer_jax.run.folder import resolved_config
+
+    where = {}
+    for point in points:
+        run_dir = Path(run_dirs[point])
+        if checkpoint.trained_steps(run_dir) >= env_steps and (run_dir / "summary.json").is_file():
+            where[point] = DONE
+        elif checkpoint.checkpoint_steps(run_dir):
+            where[point] = RESUME
+        else:
+            where[point] = FRESH
+            continue
+        stored = _flatten(OmegaConf.to_container(OmegaConf.load(run_dir / "config.yaml")))
+        given = _flatten(resolved_config(cfgs[point], backend))
+        differ = sorted(k for k in set(stored) | set(given) if k.split(".")[0] not in RESUME_FREE
+                        and stored.get(k) != given.get(k))
+        if differ:
+            raise ConfigError(f"sweep.resume: {run_dir} ran with {differ[0]}={stored.get(differ[0])!r}, this sweep "
+                              f"gives {given.get(differ[0])!r} (start the sweep in another hydra.sweep.dir)")
+    kinds = set(where.values())
+    if len(kinds) > 1:
+        states = ", ".join(f"{run_dirs[p]}: {where[p]}" for p in points)
+        raise ConfigError(f"sweep.resume: the points of one piece must all be done, all have checkpoints or none "
+                          f"({states}); resume each with resume=POINT_DIR")
+    return kinds.pop()
+
+
+def _summary_of(run_dir) -> dict[str, Any]:
+    return json.loads((Path(run_dir) / "summary.json").read_text())
+
+
+def _resumed(cfg: DictConfig, run_dir) -> DictConfig:
+    """``cfg`` continuing the run in ``run_dir`` (the run's config, as ``piece_start`` checked)."""
+    cfg = cfg.copy()
+    OmegaConf.set_struct(cfg, False)
+    cfg.resume = str(run_dir)
+    return cfg
+
+
+def _run_program(program, cfgs, run_dirs, overrides, max_parallel, log, record, resume: bool = False) -> None:
     """One program: its points in equal pieces, each piece one vmapped, device-sharded run."""
     program_start = time.perf_counter()
     runner = VmappedProgram(program.plan, program.config, len(program.points), max_parallel)
@@ -286,16 +346,27 @@ def _run_program(program, cfgs, run_dirs, overrides, max_parallel, log, record) 
     per_piece = math.ceil(len(points) / runner.num_pieces)
     for piece in range(runner.num_pieces):
         real = points[piece * per_piece : (piece + 1) * per_piece]
-        _run_piece(program, runner, piece, real, cfgs, run_dirs, overrides, log, record)
+        start_as = piece_start(real, cfgs, run_dirs, runner.plan.env_steps, runner.train_env.backend) if resume \
+            else FRESH
+        if start_as == DONE:
+            log(f"sweep program {program.index} piece {piece + 1}/{runner.num_pieces}: {len(real)} points done "
+                "before (sweep.resume)")
+            for point in real:
+                record(point, program, {"status": "completed", **_summary_of(run_dirs[point])})
+            continue
+        _run_piece(program, runner, piece, real, cfgs, run_dirs, overrides, log, record, start_as == RESUME)
     log(f"sweep program {program.index} done | {len(points)} points | wall "
         f"{format_duration(time.perf_counter() - program_start)}")
 
 
 def _run_piece(program: PointGroup, runner: VmappedProgram, piece: int, real: list[int], cfgs, run_dirs, overrides,
-               log, record) -> None:
-    """One piece: its points as one vmapped program, run by the one training loop (``run.loop.run_program``)."""
+               log, record, resume: bool = False) -> None:
+    """One piece: its points as one vmapped program, run by the one training loop (``run.loop.run_program``);
+    ``resume``: continued from the points' newest checkpoints."""
     start = time.perf_counter()
     plan, sharded = runner.plan, runner.sharded
+    if resume:
+        plan = dataclasses.replace(plan, resume=True)
     pad = runner.piece_size - len(real)
     members = real + [real[-1]] * pad  # padding: copies whose results are dropped
     keys = [run_keys(cfgs[p].seed) for p in members]  # each point's (init key, evaluation key), as a single run's
@@ -346,7 +417,8 @@ def _run_piece(program: PointGroup, runner: VmappedProgram, piece: int, real: li
         log(f"sweep point {real[i]} ({' '.join(overrides[real[i]])}): {error}; the others go on")
         record(real[i], program, {"status": "diverged", "error": str(error), "wall_s": time.perf_counter() - start})
 
-    summaries = run_program(batch, [cfgs[p] for p in real], [run_dirs[p] for p in real], log,
+    point_cfgs = [_resumed(cfgs[p], run_dirs[p]) if resume else cfgs[p] for p in real]
+    summaries = run_program(batch, point_cfgs, [run_dirs[p] for p in real], log,
                             on_diverged=diverged, start=start)
     for point, summary in zip(real, summaries, strict=True):
         if summary is not None:  # (None: diverged, recorded above)

@@ -117,6 +117,58 @@ def test_a_sweep_stops_at_stop_after_and_each_point_resumes(swept, tmp_path):
     assert ours[:2] == swept_rows[:2] and [r["step"] for r in ours] == [r["step"] for r in swept_rows]
 
 
+def test_a_stopped_sweep_resumes_as_one_program_and_a_finished_one_is_skipped(swept, tmp_path):
+    """sweep.resume: the stopped sweep continues in its folders as one vmapped program, to the evaluations and
+    metrics of the uninterrupted sweep; called again, its finished piece is skipped (nothing compiled); a point
+    folder of another config, or a piece whose points are not at one place, stops it with one line."""
+    import shutil
+
+    dirs = [tmp_path / str(i) for i in range(len(POINTS))]
+    stopped = sweep.run_sweep(_configs(POINTS, "checkpoint.stop_after=0.001"), dirs, log=lambda *_: None)
+    assert [s["status"] for s in stopped] == ["stopped"] * len(POINTS)
+    logs = []
+    summaries = sweep.run_sweep(_configs(), dirs, resume=True, log=logs.append)
+    assert [s["status"] for s in summaries] == ["completed"] * len(POINTS)
+    assert sum("resuming" in m and "(step 400," in m for m in logs) == len(POINTS)
+    for ours, theirs in zip(dirs, swept["dirs"], strict=True):
+        assert (ours / "evaluations.csv").read_text() == (theirs / "evaluations.csv").read_text()
+        assert_same_run(ours, theirs, rel=1e-6)
+    before = [(d / "evaluations.csv").read_text() for d in dirs]
+    logs = []
+    with counting_traces(programs) as traces:
+        again = sweep.run_sweep(_configs(), dirs, resume=True, log=logs.append)
+    assert not traces and any("3 points done before" in m for m in logs)
+    assert [s["final_return"] for s in again] == [s["final_return"] for s in summaries]
+    assert [(d / "evaluations.csv").read_text() for d in dirs] == before
+    with pytest.raises(ConfigError, match=r"^sweep\.resume: .*/1 ran with algo\.e0=4(\.0)?, this sweep gives 8"):
+        sweep.run_sweep(_configs([("0", "2"), ("1", "8"), ("2", "2")]), dirs, resume=True, log=lambda *_: None)
+    (dirs[2] / "summary.json").unlink()
+    for _, path in checkpoint.checkpoint_steps(dirs[2]):
+        shutil.rmtree(path)
+    with pytest.raises(ConfigError, match=r"^sweep\.resume: the points of one piece must all be done") as error:
+        sweep.run_sweep(_configs(), dirs, resume=True, log=lambda *_: None)
+    assert "\n" not in str(error.value)
+
+
+def test_a_host_backend_sweep_resumes_point_by_point(tmp_path):
+    """A host simulator's points run one at a time; with sweep.resume each continues from its own checkpoint and a
+    finished one is skipped (MuJoCo's inverted pendulum, two points)."""
+    points = [("0", "2"), ("1", "4")]
+    host = ("env.backend=mujoco", "num_envs=2", "eval.episodes=1")
+    dirs = [tmp_path / str(i) for i in range(len(points))]
+    stopped = sweep.run_sweep(_configs(points, *host, "checkpoint.stop_after=0.001"), dirs, log=lambda *_: None)
+    assert [s["status"] for s in stopped] == ["stopped", "stopped"]
+    logs = []
+    summaries = sweep.run_sweep(_configs(points, *host), dirs, resume=True, log=logs.append)
+    assert [s["status"] for s in summaries] == ["completed", "completed"]
+    assert sum("resuming" in m and "(step 400," in m for m in logs) == 2
+    assert all([r["step"] for r in _read_csv(d / "evaluations.csv")] == ["0", "400", "800", "1200"] for d in dirs)
+    logs = []
+    again = sweep.run_sweep(_configs(points, *host), dirs, resume=True, log=logs.append)
+    assert [s["final_return"] for s in again] == [s["final_return"] for s in summaries]
+    assert not any("resuming" in m for m in logs)
+
+
 def test_sweep_point_equals_the_single_run(swept):
     point, single = swept["dirs"][SINGLE], swept["single"]
     assert_same_run(point, single)
@@ -188,8 +240,9 @@ def test_bad_sweep_value_is_one_line_before_compiling(tmp_path):
 @pytest.mark.parametrize(
     "overrides, start",
     [(["algo.nosuch=1,2"], "error: Could not override 'algo.nosuch'"),
-     (["algo.e0=2,abc"], "error: algo.e0='abc' must be a number")],
-    ids=["unknown-key", "not-a-number"],
+     (["algo.e0=2,abc"], "error: algo.e0='abc' must be a number"),
+     (["+sweep=default", "sweep.resume=yes", "seed=0,1"], "error: sweep.resume='yes' must be true or false")],
+    ids=["unknown-key", "not-a-number", "resume-not-a-bool"],
 )
 def test_cli_bad_sweep_key_is_one_line(tmp_path, overrides, start):
     result = subprocess.run(

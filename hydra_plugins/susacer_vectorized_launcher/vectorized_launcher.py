@@ -127,6 +127,9 @@ class VectorizedLauncher(Launcher):
                     raise ConfigError(f"sweep.max_parallel must be the same for every job, got {', '.join(values)}")
                 max_parallel = OmegaConf.select(task_cfgs[0], "sweep.max_parallel", default=None)
             sweep.check_max_parallel(max_parallel)
+            resume = OmegaConf.select(task_cfgs[0], "sweep.resume", default=False)
+            if not isinstance(resume, bool):
+                raise ConfigError(f"sweep.resume={resume!r} must be true or false")
             sweep.plan_sweep(task_cfgs, overrides)  # every check, before any folder or compilation
         except ConfigError as error:
             _fail(str(error))
@@ -146,7 +149,8 @@ class VectorizedLauncher(Launcher):
         import envs
 
         envs.enable_compilation_cache()
-        summaries = sweep.run_sweep(task_cfgs, run_dirs, max_parallel, overrides=overrides, summary_dir=sweep_dir)
+        summaries = sweep.run_sweep(task_cfgs, run_dirs, max_parallel, overrides=overrides, summary_dir=sweep_dir,
+                                    resume=resume)
         from susacer_jax.run.loop import TrainingDiverged
 
         callbacks = self.hydra_context.callbacks

@@ -5,3 +5,6 @@ sweep:
   # At most this many points per vectorised piece (memory: each point holds its own replay buffer and envs).
   # null: all points of a program at once. Pieces are equal in size, so a program compiles once.
   max_parallel: null
+  # true: continue this sweep in the same hydra.sweep.dir (after checkpoint.stop_after, a kill or with a larger
+  # total_timesteps): finished pieces are skipped, the others go on from their checkpoints as one program.
+  resume: false

@@ -13,6 +13,8 @@
 #       hydra.sweep.dir=results/schedules/hopper-population
 #   python -m susacer_jax.train -m +sweep=schedules env=hopper algo.schedule=bandit \
 #       hydra.sweep.dir=results/schedules/hopper-bandit
+# A program outlasts a sitting (the linear grid is 20 points): add checkpoint.stop_after=2h, and later give the same
+# command with sweep.resume=true to continue it from its checkpoints as one program (finished pieces are skipped).
 #   python -m susacer_jax.report results/schedules --out /tmp/schedules        # at equal env steps
 #   python -m susacer_jax.report results/schedules --x wall --out /tmp/wall    # at equal wall time
 # (env=ant and env=halfcheetah the same). population and bandit keep the embedded arms [1, 2, 4, 8], undecayed, and
