@@ -2,6 +2,7 @@
 
     python -m susacer_jax.report RUN_DIR [RUN_DIR ...] [--out DIR] [--interval N]
     python -m susacer_jax.report --ablation RUN_DIR [RUN_DIR ...] [--out DIR] [--interval N]
+    python -m susacer_jax.report RUN_DIR --budget N [--threshold RETURN ...] [--page FILE]
 
 Each RUN_DIR is a run folder (``config.yaml``, ``evaluations.csv`` and, once finished, ``summary.json``) or
 any folder above run folders (a Hydra multirun folder, ``outputs/``): folders holding an ``evaluations.csv``
@@ -294,6 +295,32 @@ def welch_table(rows: list[dict]) -> list[str]:
     return lines
 
 
+REACH_COLUMNS = ("env", "backend", "time_scale", "setting", "budget", "algo", "member", "baseline",
+                 "baseline_setting", "threshold", "steps", "baseline_steps", "poi", "poi_low", "poi_high")
+
+
+def reach_rows(rows: list[dict]) -> list[dict]:
+    """One row per improvement row and threshold: each run's env steps to reach it ("never": not within the
+    budget) and P(a member's run gets there sooner) with its interval (``improvements``' ``reach``)."""
+    def runs(values) -> str:
+        return " ".join("never" if np.isinf(v) else str(int(v)) for v in values)
+
+    return [{**{k: r[k] for k in REACH_COLUMNS[:9]}, "threshold": threshold, "steps": runs(x),
+             "baseline_steps": runs(y), "poi": poi, "poi_low": low, "poi_high": high}
+            for r in rows for threshold, (x, y, poi, low, high) in r["reach"].items()]
+
+
+def reach_table(rows: list[dict]) -> list[str]:
+    head = ["env", "budget", "algo (member) over baseline", "return", "env steps to reach it, per run: algo",
+            "baseline", "P(algo sooner) [95% CI]"]
+    lines = [_cells(head), "|" + "|".join("---" for _ in head) + "|"]
+    for r in rows:
+        lines.append(_cells([f"{r['env']} ({r['backend']}{_place_text(r)})", r["budget"],
+                             f"{r['algo']} ({r['member']}) over {_baseline_text(r)}", f"{r['threshold']:g}",
+                             r["steps"], r["baseline_steps"], _poi_text(r, "")]))
+    return lines
+
+
 def _place_text(row: dict) -> str:
     scale = f", k={row['time_scale']}" if row["time_scale"] > 1 else ""
     return scale + (f", {row['setting']}" if row["setting"] else "")
@@ -304,8 +331,10 @@ def _baseline_text(row: dict) -> str:
 
 
 def _poi_text(row: dict, name: str) -> str:
-    low, high = row[f"{name}_poi_low"], row[f"{name}_poi_high"]
-    return f"{row[f'{name}_poi']:.2f}" + ("" if low is None else f" [{low:.2f}, {high:.2f}]")
+    """P and its interval from ``<name>_poi``, ``<name>_poi_low``, ``<name>_poi_high`` (``poi``, ... for "")."""
+    prefix = f"{name}_" if name else ""
+    low, high = row[f"{prefix}poi_low"], row[f"{prefix}poi_high"]
+    return f"{row[f'{prefix}poi']:.2f}" + ("" if low is None else f" [{low:.2f}, {high:.2f}]")
 
 
 def provenance_table(stats: Sequence[GroupStats]) -> list[str]:
@@ -332,17 +361,18 @@ def _png_name(prefix: str, env: str, budget: int | None) -> str:
 
 def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *, page: Path | None = None,
                         source: str = "", interval: int | None = None, x: str = "steps",
-                        budgets_given: Sequence[int] = ()) -> dict[str, Path]:
+                        budgets_given: Sequence[int] = (), thresholds: Sequence[float] = ()) -> dict[str, Path]:
     """Tables, improvement probabilities and curves at each budget, into ``out_dir`` (results.csv,
     improvements.csv, results.md, curves_<env>_<backend>_<budget>.png and, for runs at several k,
     time_scale_<env>_<backend>_<budget>.png), and, with ``page``, the same as a results page
     whose figures lie in ``<page's folder>/results/``. At a budget only the runs that reached it count; a run
-    extended past it counts with its curve up to it."""
+    extended past it counts with its curve up to it. Each of ``thresholds`` (returns) adds how soon each
+    exploration member's runs and its baseline's first reached it (reach.csv and a table)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     figures = out if page is None else Path(page).parent / "results"
     figures.mkdir(parents=True, exist_ok=True)
-    rows, poi_rows, sections, written = [], [], [], {}
+    rows, poi_rows, reached_rows, sections, written = [], [], [], [], {}
     for budget in sorted(budgets):
         at = [run for run in runs if reached(run, budget)]
         waiting = [run for run in runs if not reached(run, budget) and (run.total_timesteps or 0) >= budget]
@@ -353,8 +383,10 @@ def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *,
         stats = [group_stats(key, group, interval, budget) for key, group in group_runs(at).items()]
         budget_rows = [{**table_row(s), "budget": budget} for s in stats]
         rows += budget_rows
-        poi = improvements(stats, budget)
+        poi = improvements(stats, budget, thresholds)
         poi_rows += poi
+        reach = reach_rows(poi)
+        reached_rows += reach
         body = [*header, *results_table(budget_rows), ""]
         if waiting:
             body += [f"Not yet at {budget} steps (left out here): "
@@ -369,6 +401,10 @@ def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *,
                      "the member's mean is above its baseline's and below, and the smallest true gap the test at 5% "
                      "finds with 80% power given these runs' spreads (sample std, ddof 1):", "", *welch_table(poi),
                      ""]
+        if reach:
+            body += ["How soon each run first evaluated at a given return or above (within the budget; a run that "
+                     "never did ranks after every run that did), and the probability that a run of the first "
+                     "algorithm got there sooner than a run of the second:", "", *reach_table(reach), ""]
         scale_rows = time_scale_rows(stats)
         if scale_rows:
             body += ["Return against the control step's fineness k, at the same simulated time (a budget counts "
@@ -401,7 +437,10 @@ def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *,
     columns = ("budget", *TABLE_COLUMNS)
     written["results.csv"] = write_atomic(out / "results.csv", csv_text(columns, rows))
     written["improvements.csv"] = write_atomic(out / "improvements.csv", csv_text(IMPROVEMENT_COLUMNS, poi_rows))
+    if thresholds:
+        written["reach.csv"] = write_atomic(out / "reach.csv", csv_text(REACH_COLUMNS, reached_rows))
     command = (f"python -m susacer_jax.report {source}" + "".join(f" --budget {b}" for b in budgets_given)
+               + "".join(f" --threshold {t:g}" for t in thresholds)
                + (f" --x {x}" if x != "steps" else "") + (f" --page {page}" if page else ""))
     intro = ["# Results", "", f"Written by `{command}` from the run folders under `{source}`; do not edit it by "
              "hand, except a reading between the reading markers, which the report keeps.", "", STATISTICS_NOTE,
@@ -624,6 +663,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--y", metavar="COLUMN", default=RETURN,
                         help="draw the curves of this evaluations.csv column instead (an env_<name> column: "
                              "env_x_velocity on Brax, env_progress on PyBullet, ...); writes <COLUMN>_<env>.png only")
+    parser.add_argument("--threshold", metavar="RETURN", type=float, action="append", default=[],
+                        help="with a table per budget: how soon each exploration member's runs and its baseline's "
+                             "first reached this evaluation return, and P(sooner); repeatable")
     parser.add_argument("--page", metavar="FILE", default=None,
                         help="also write the report as a results page (docs/results.md), its figures in results/")
     parser.add_argument(
@@ -657,6 +699,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             budgets = campaign_budgets(Path(args.paths[0]))
         if budgets is not None and any(b <= 0 for b in budgets):
             raise ReportError(f"--budget must be > 0, got {min(budgets)}")
+        if args.threshold and (args.ablation or args.y != RETURN or (budgets is None and args.page is None)):
+            raise ReportError("--threshold belongs to the tables per budget: give it with --budget or --page")
         if args.y != RETURN:
             if args.ablation or args.page is not None or (args.budget and len(args.budget) > 1):
                 raise ReportError("--y draws one column's curves: give it alone, or with one --budget")
@@ -671,7 +715,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             budgets = budgets or [max(int(run.steps[-1]) for run in runs)]
             written = write_budget_report(runs, budgets, args.out, page=args.page and Path(args.page),
                                           source=" ".join(args.paths), interval=args.interval, x=args.x,
-                                          budgets_given=args.budget or ())
+                                          budgets_given=args.budget or (), thresholds=args.threshold)
         else:
             written = write_report(runs, args.out, args.interval, x=args.x)
     except ReportError as error:

@@ -367,6 +367,28 @@ def test_budget_report_counts_runs_that_reached_each_budget_and_labels_the_paper
     assert "](results/curves_hopper_pybullet_300000.png)" in text
 
 
+def test_how_soon_each_run_reaches_a_return_and_p_sooner(tmp_path, capsys):
+    """--threshold: per member and baseline, the first evaluation step at or above the return, "never" where no
+    evaluation within the budget gets there (ranked after every run that does), and P(sooner) by hand."""
+    steps = [0, 100, 200, 300]
+    for seed, returns in enumerate(([0, 10, 50, 60], [0, 5, 20, 55], [0, 5, 10, 20])):  # 50 at 200, 300, never
+        make_run(tmp_path / "hopper-susacer" / f"seed{seed}", algo="susacer", seed=seed, e0=2, te=100,
+                 steps=steps, returns=returns, total=300)
+    for seed, returns in enumerate(([0, 50, 50, 50], [0, 20, 60, 10])):  # 50 at 100 and 200 (then falls: still 200)
+        make_run(tmp_path / "hopper-acer" / f"seed{seed}", steps=steps, returns=returns, total=300, seed=seed)
+    out = tmp_path / "out"
+    assert report.main([str(tmp_path), "--budget", "300", "--threshold", "50", "--out", str(out)]) == 0
+    (row,) = read_csv(out / "reach.csv")
+    assert (row["algo"], row["baseline"], row["threshold"]) == ("susacer", "acer", "50.0")
+    assert row["steps"] == "200 300 never" and row["baseline_steps"] == "100 200"
+    # Pairs (ours, theirs): (200, 100) later, (200, 200) tie, the rest later: 0.5 / 6.
+    assert float(row["poi"]) == pytest.approx(0.5 / 6)
+    text = (out / "results.md").read_text()
+    assert "| susacer (sustained) over acer | 50 | 200 300 never | 100 200 | 0.08 [" in text
+    assert report.main([str(tmp_path), "--threshold", "50", "--out", str(out)]) == 2
+    assert "--threshold belongs to the tables per budget" in capsys.readouterr().err
+
+
 def test_the_time_scale_legend_counts_runs_at_each_k():
     """A k with fewer seeds than another is named with its own count, not the smallest count for every k (stand-ins
     with only the two fields the label reads: ``runs`` and ``key.time_scale``)."""

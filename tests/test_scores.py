@@ -114,3 +114,11 @@ def test_align_runs_cuts_to_the_shortest_run_and_common_steps():
     assert values.tolist() == [[0.0, 1.0, 2.0], [0.0, 4.0, 5.0], [0.0, 6.0, 7.0]]
     with pytest.raises(ValueError, match="in common"):
         scores.align_runs([[0, 10], [5, 15]], [[0.0, 1.0], [0.0, 1.0]])
+
+
+def test_steps_to_reach_is_the_first_evaluation_at_or_above_the_return():
+    steps, returns = [0, 10, 20, 30], [-5.0, 7.0, 6.0, 9.0]
+    assert scores.steps_to_reach(steps, returns, 7.0) == 10.0  # reached exactly, and not lost by the dip after it
+    assert scores.steps_to_reach(steps, returns, 8.0) == 30.0
+    assert scores.steps_to_reach(steps, returns, -10.0) == 0.0
+    assert scores.steps_to_reach(steps, returns, 9.5) == math.inf  # never within the curve

@@ -411,11 +411,14 @@ def _coloured_settings(by_key: dict, place: tuple, learner: str, colour: tuple[f
             and noise_colour(setting) == colour]
 
 
-def improvements(stats: Sequence[GroupStats], budget: int) -> list[dict]:
+def improvements(stats: Sequence[GroupStats], budget: int, thresholds: Sequence[float] = ()) -> list[dict]:
     """Per env and k, the probability that a run of each exploration member beats a run of its white baseline
     (final result and AULC; ``IMPROVEMENT_PAIRS``, ``noise_colour``), with percentile-bootstrap 95% intervals
     (each group's runs resampled on their own), and Welch's t-test beside it (``seed_statistics.welch_summary``:
-    the gap between the means, a one-sided p-value each way, the gap these spreads could detect)."""
+    the gap between the means, a one-sided p-value each way, the gap these spreads could detect). Per threshold
+    R of ``thresholds``, how soon each run first evaluates at R or above (``scores.steps_to_reach``; inf where it
+    never does within the budget) and P(a member's run gets there sooner than a baseline run), the paper's "learns
+    faster" made one number: ``reach`` maps R to ``(member's steps [R_m], baseline's steps [R_b], P, low, high)``."""
     by_key = {(s.key.env, s.key.backend, s.key.time_scale, s.key.setting, s.key.algo): s for s in stats}
     rows = []
     for (env, backend, k, setting, algo), ours in by_key.items():
@@ -442,8 +445,16 @@ def improvements(stats: Sequence[GroupStats], budget: int) -> list[dict]:
                 # Welch's t beside P: a secondary test, with the gap these runs' spreads could detect
                 row |= {f"{name}_welch_{part}": _nan_to_none(value)
                         for part, value in seed_statistics.welch_summary(x, y).items()}
+            row["reach"] = {threshold: _sooner(ours, theirs, threshold) for threshold in thresholds}
             rows.append(row)
     return sorted(rows, key=_improvement_order)
+
+
+def _sooner(ours: GroupStats, theirs: GroupStats, threshold: float) -> tuple:
+    """(ours' steps to reach ``threshold`` per run, theirs', P(ours sooner), its 95% interval)."""
+    x, y = (np.array([scores.steps_to_reach(s.steps, v, threshold) for v in s.values]) for s in (ours, theirs))
+    low, high = seed_statistics.improvement_interval(-x, -y)  # fewer steps is better; two "never"s tie
+    return x, y, float(seed_statistics.probability_of_improvement(-x, -y)), _nan_to_none(low), _nan_to_none(high)
 
 
 def _improvement_order(row: dict):

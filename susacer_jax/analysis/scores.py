@@ -74,6 +74,14 @@ def final_result(steps, returns) -> float:
     return float(returns[-1])
 
 
+def steps_to_reach(steps, returns, threshold) -> float:
+    """The first evaluation step whose return is at least ``threshold``; inf when no evaluation reaches it (a
+    run that never gets there ranks after every run that does)."""
+    steps, returns = _curve(steps, returns)
+    reached = np.flatnonzero(returns >= threshold)
+    return float(steps[reached[0]]) if reached.size else float("inf")
+
+
 def aulc(steps, returns) -> float:
     """Normalised area under the learning curve = average evaluation return over training.
 
