@@ -1,0 +1,10 @@
+- experiment=paper_halfcheetah
+- algo=acer
+- seed=4
+- total_timesteps=1000000
+- eval.interval=10000
+- eval.episodes=5
+- checkpoint.keep=1
+- logger.progress=false
+- checkpoint.stop_after=9600
+- checkpoint.dir=/root/.cache/susacer_jax/checkpoints/halfcheetah_verdict/halfcheetah-acer/seed4
