@@ -364,13 +364,15 @@ def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *,
                         budgets_given: Sequence[int] = (), thresholds: Sequence[float] = ()) -> dict[str, Path]:
     """Tables, improvement probabilities and curves at each budget, into ``out_dir`` (results.csv,
     improvements.csv, results.md, curves_<env>_<backend>_<budget>.png and, for runs at several k,
-    time_scale_<env>_<backend>_<budget>.png), and, with ``page``, the same as a results page
-    whose figures lie in ``<page's folder>/results/``. At a budget only the runs that reached it count; a run
-    extended past it counts with its curve up to it. Each of ``thresholds`` (returns) adds how soon each
-    exploration member's runs and its baseline's first reached it (reach.csv and a table)."""
+    time_scale_<env>_<backend>_<budget>.png), and, with ``page``, the same as a results page whose figures lie in
+    the folder of its name beside it (``docs/results.md``: ``docs/results/``). At a budget only the runs that
+    reached it count; a run extended past it counts with its curve up to it. Each of ``thresholds`` (returns)
+    adds how soon each exploration member's runs and its baseline's first reached it (reach.csv and a table)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    figures = out if page is None else Path(page).parent / "results"
+    # A page's figures lie in the folder of its name beside it (docs/results.md: docs/results/), so that two pages'
+    # figures of one env and budget do not overwrite each other.
+    figures = out if page is None else Path(page).parent / Path(page).stem
     figures.mkdir(parents=True, exist_ok=True)
     rows, poi_rows, reached_rows, sections, written = [], [], [], [], {}
     for budget in sorted(budgets):
@@ -417,7 +419,7 @@ def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *,
                 title = f"{env} ({backend}): final return against k, at {budget:,} steps of its own control step"
                 chosen = [s for s in stats if (s.key.env, s.key.backend) == (env, backend)]
                 written[name] = plot_time_scale(chosen, figures / name, title)
-                link = name if page is None else f"results/{name}"
+                link = name if page is None else f"{figures.name}/{name}"
                 body += [f"![{env} ({backend}): return against k at {budget} steps]({link})", ""]
         paper = paper_table(budget_rows)
         if paper:
@@ -430,7 +432,7 @@ def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *,
             title = f"{env} ({backend}): mean over runs, 95% bootstrap interval, to {budget:,} env steps"
             chosen = [s for s in stats if (s.key.env, s.key.backend) == (env, backend)]
             written[name] = plot_env(env, chosen, figures / name, title, x=x)
-            link = name if page is None else f"results/{name}"
+            link = name if page is None else f"{figures.name}/{name}"
             body += [f"![{env} ({backend}) at {budget} steps]({link})", ""]
         body += ["Where the numbers came from:", "", *provenance_table(stats), ""]
         sections += body
@@ -667,7 +669,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="with a table per budget: how soon each exploration member's runs and its baseline's "
                              "first reached this evaluation return, and P(sooner); repeatable")
     parser.add_argument("--page", metavar="FILE", default=None,
-                        help="also write the report as a results page (docs/results.md), its figures in results/")
+                        help="also write the report as a results page (docs/results.md), its figures in the folder "
+                             "of its name beside it (docs/results/)")
     parser.add_argument(
         "--ablation",
         action="store_true",

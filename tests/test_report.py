@@ -365,6 +365,11 @@ def test_budget_report_counts_runs_that_reached_each_budget_and_labels_the_paper
     assert f"| susacer against acer | 3 vs 3 | +117 ({welch.pvalue:.3f}, {1 - welch.pvalue:.3f}) |" in text
     assert (page.parent / "results" / "curves_hopper_pybullet_100000.png").read_bytes().startswith(PNG_MAGIC)
     assert "](results/curves_hopper_pybullet_300000.png)" in text
+    # Another page beside it keeps its figures in its own folder: neither overwrites the other's.
+    other = page.parent / "verdict.md"
+    assert report.main([str(root), "--out", str(tmp_path / "out2"), "--page", str(other)]) == 0
+    assert "](verdict/curves_hopper_pybullet_300000.png)" in other.read_text()
+    assert (page.parent / "verdict" / "curves_hopper_pybullet_300000.png").read_bytes().startswith(PNG_MAGIC)
 
 
 def test_how_soon_each_run_reaches_a_return_and_p_sooner(tmp_path, capsys):
