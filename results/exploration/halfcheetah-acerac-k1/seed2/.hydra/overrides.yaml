@@ -1,0 +1,8 @@
+- experiment=fine_halfcheetah
+- algo=acerac
+- seed=2
+- total_timesteps=200000
+- eval.episodes=5
+- checkpoint.keep=1
+- logger.progress=false
+- checkpoint.stop_after=null

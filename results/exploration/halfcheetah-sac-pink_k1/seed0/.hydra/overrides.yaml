@@ -1,0 +1,9 @@
+- experiment=fine_halfcheetah
+- algo=sac
+- seed=0
+- total_timesteps=200000
+- eval.episodes=5
+- algo.noise_beta=1
+- checkpoint.keep=1
+- logger.progress=false
+- checkpoint.stop_after=null
