@@ -1,0 +1,9 @@
+- experiment=paper_hopper
+- algo=acerac
+- seed=0
+- total_timesteps=100000
+- eval.episodes=5
+- eval.interval=10000
+- checkpoint.keep=1
+- logger.progress=false
+- checkpoint.stop_after=null
