@@ -250,7 +250,7 @@ def run_sweep(
             for point in program.points:
                 start_as = piece_start([point], cfgs, run_dirs, program.plan.env_steps, backend) if resume else FRESH
                 if start_as == DONE:
-                    record(point, program, {"status": "completed", **_summary_of(run_dirs[point])})
+                    _record_done(program, [point], run_dirs, record)
                     continue
                 cfg = _resumed(cfgs[point], run_dirs[point]) if start_as == RESUME else cfgs[point]
                 summary = train(cfg, run_dirs[point], log=log)
@@ -326,8 +326,11 @@ def piece_start(points: Sequence[int], cfgs, run_dirs, env_steps: int, backend: 
     return kinds.pop()
 
 
-def _summary_of(run_dir) -> dict[str, Any]:
-    return json.loads((Path(run_dir) / "summary.json").read_text())
+def _record_done(program, points, run_dirs, record) -> None:
+    """Points a resumed sweep skips: their runs' summaries, as they finished."""
+    for point in points:
+        summary = json.loads((Path(run_dirs[point]) / "summary.json").read_text())
+        record(point, program, {"status": "completed", **summary})
 
 
 def _resumed(cfg: DictConfig, run_dir) -> DictConfig:
@@ -351,8 +354,7 @@ def _run_program(program, cfgs, run_dirs, overrides, max_parallel, log, record, 
         if start_as == DONE:
             log(f"sweep program {program.index} piece {piece + 1}/{runner.num_pieces}: {len(real)} points done "
                 "before (sweep.resume)")
-            for point in real:
-                record(point, program, {"status": "completed", **_summary_of(run_dirs[point])})
+            _record_done(program, real, run_dirs, record)
             continue
         _run_piece(program, runner, piece, real, cfgs, run_dirs, overrides, log, record, start_as == RESUME)
     log(f"sweep program {program.index} done | {len(points)} points | wall "
