@@ -137,7 +137,7 @@ STATISTICS_NOTE = (
 
 def _markdown(rows: list[dict], interval: int | None) -> str:
     grid = f"each run subsampled to every {interval} steps" if interval else "each run's own evaluations"
-    lines = ["# Results", "", STATISTICS_NOTE, f"Grid: {grid}; a group's runs are compared on the steps they all "
+    lines = [DEFAULT_TITLE, "", STATISTICS_NOTE, f"Grid: {grid}; a group's runs are compared on the steps they all "
              "reached.", "", *results_table(rows)]
     paper = paper_table(rows)
     if paper:
@@ -444,8 +444,10 @@ def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *,
     command = (f"python -m susacer_jax.report {source}" + "".join(f" --budget {b}" for b in budgets_given)
                + "".join(f" --threshold {t:g}" for t in thresholds)
                + (f" --x {x}" if x != "steps" else "") + (f" --page {page}" if page else ""))
-    intro = ["# Results", "", f"Written by `{command}` from the run folders under `{source}`; do not edit it by "
-             "hand, except a reading between the reading markers, which the report keeps.", "", STATISTICS_NOTE,
+    title = kept_title(Path(page)) if page is not None else DEFAULT_TITLE
+    intro = [title, "", f"Written by `{command}` from the run folders under `{source}`; do not edit it by "
+             "hand, except its title and a reading between the reading markers, which the report keeps.", "",
+             STATISTICS_NOTE,
              "Each table counts only the runs that reached its budget; a run "
              "extended past a budget counts there with its first evaluations, which are those of the shorter run.",
              ""]
@@ -458,6 +460,16 @@ def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *,
 
 
 READING_START, READING_END = "<!-- reading: written by hand, kept by the report -->", "<!-- /reading -->"
+DEFAULT_TITLE = "# Results"
+
+
+def kept_title(page: Path) -> str:
+    """An existing page's title line (its first line, a level-1 heading), kept when the page is written again so
+    that a page of its own (a verdict, a campaign) can be named by hand; ``DEFAULT_TITLE`` for a new page."""
+    if not page.is_file():
+        return DEFAULT_TITLE
+    first = page.read_text().split("\n", 1)[0]
+    return first if first.startswith("# ") else DEFAULT_TITLE
 
 
 def kept_reading(page: Path) -> list[str]:

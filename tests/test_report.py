@@ -523,14 +523,16 @@ def test_results_page_keeps_its_hand_written_reading(tmp_path):
     args = [str(root), "--out", str(tmp_path / "out"), "--page", str(page)]
     assert report.main(args) == 0
     assert report.READING_START not in page.read_text()  # a page without a reading gets none
+    assert page.read_text().startswith("# Results\n")  # a new page's title
     # Brax's hopper and PyBullet's are different tasks: a figure each, the paper's lines only beside PyBullet's.
     for backend in ("pybullet", "spring"):
         assert f"](results/curves_hopper_{backend}_100000.png)" in page.read_text()
     reading = [report.READING_START, "", "ACER reaches 550 on hopper.", "", report.READING_END]
     text = page.read_text().replace("## At 100,000", "\n".join([*reading, "", "stale prose", "", "## At 100,000"]))
-    page.write_text(text)
+    page.write_text(text.replace("# Results", "# Hopper: ACER's seeds", 1))
     assert report.main(args) == 0
     lines = page.read_text().splitlines()
+    assert lines[0] == "# Hopper: ACER's seeds"  # a title named by hand is kept
     start = lines.index(report.READING_START)
     assert lines[start:start + 5] == reading  # kept verbatim, before the tables
     assert "stale prose" not in lines  # everything outside the markers is regenerated
