@@ -43,6 +43,7 @@ from susacer_jax.analysis import scores, seed_statistics
 from susacer_jax.analysis.groups import (
     ABLATION_COLUMNS,
     IMPROVEMENT_COLUMNS,
+    SCHEDULE_COLUMNS,
     TABLE_COLUMNS,
     GroupStats,
     ReportError,
@@ -52,6 +53,7 @@ from susacer_jax.analysis.groups import (
     group_stats,
     improvements,
     reached,
+    schedule_comparisons,
     table_row,
     time_scale_rows,
 )
@@ -276,9 +278,11 @@ def _means_text(row: dict, name: str) -> str:
     return f"{row[f'{name}_mean']:.0f}, {row[f'{name}_baseline_mean']:.0f}"
 
 
-def welch_table(rows: list[dict]) -> list[str]:
-    """Welch's t beside each improvement row: the gap between the means, its one-sided p-values (the member ahead;
-    behind) and the smallest true gap the test at 5% finds with 80% power given these runs' spreads."""
+def welch_table(rows: list[dict], pair=None) -> list[str]:
+    """Welch's t beside each improvement row (or schedule row): the gap between the means, its one-sided p-values
+    (the member ahead; behind) and the smallest true gap the test at 5% finds with 80% power given these runs'
+    spreads. ``pair(row)`` names the two groups (default: the member's algo against its baseline)."""
+    pair = pair or (lambda r: f"{r['algo']} against {_baseline_text(r)}")
     head = ["env", "budget", "algo against baseline", "runs", "final: gap (p ahead, p behind)", "final: detectable",
             "AULC: gap (p ahead, p behind)", "AULC: detectable"]
     lines = [_cells(head), "|" + "|".join("---" for _ in head) + "|"]
@@ -290,9 +294,27 @@ def welch_table(rows: list[dict]) -> list[str]:
             cells += [f"{gap:+.0f}" + ("" if ahead is None else f" ({ahead:.3f}, {behind:.3f})"),
                       "" if detectable is None else f"{detectable:.0f}"]
         lines.append(_cells([f"{r['env']} ({r['backend']}{_place_text(r)})", r["budget"],
-                             f"{r['algo']} against {_baseline_text(r)}", f"{r['runs']} vs {r['baseline_runs']}",
-                             *cells]))
+                             pair(r), f"{r['runs']} vs {r['baseline_runs']}", *cells]))
     return lines
+
+
+def schedule_table(rows: list[dict]) -> list[str]:
+    """Schedules that choose themselves (``schedule_comparisons``' rows): each SusACER group against ACER and the
+    other schedules against the best fixed one, with both groups' means and P on each measure."""
+    head = ["env", "budget", "SusACER against", "runs", "final, mean: SusACER, baseline", "final: P [95% CI]",
+            "AULC, mean: SusACER, baseline", "AULC: P [95% CI]"]
+    lines = [_cells(head), "|" + "|".join("---" for _ in head) + "|"]
+    for r in rows:
+        lines.append(_cells([f"{r['env']} ({r['backend']}{_place_text(r)})", r["budget"], _schedule_pair(r),
+                             f"{r['runs']} vs {r['baseline_runs']}", _means_text(r, "final"), _poi_text(r, "final"),
+                             _means_text(r, "aulc"), _poi_text(r, "aulc")]))
+    return lines
+
+
+def _schedule_pair(row: dict) -> str:
+    if row["baseline"] == "acer":
+        return f"{row['group']} against {row['baseline_group']}"
+    return f"{row['group']} against the best fixed on {row['best_by']} ({row['baseline_group']})"
 
 
 REACH_COLUMNS = ("env", "backend", "time_scale", "setting", "budget", "algo", "member", "baseline",
@@ -374,7 +396,7 @@ def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *,
     # figures of one env and budget do not overwrite each other.
     figures = out if page is None else Path(page).parent / Path(page).stem
     figures.mkdir(parents=True, exist_ok=True)
-    rows, poi_rows, reached_rows, sections, written = [], [], [], [], {}
+    rows, poi_rows, reached_rows, schedule_rows, sections, written = [], [], [], [], [], {}
     for budget in sorted(budgets):
         at = [run for run in runs if reached(run, budget)]
         waiting = [run for run in runs if not reached(run, budget) and (run.total_timesteps or 0) >= budget]
@@ -403,6 +425,15 @@ def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *,
                      "the member's mean is above its baseline's and below, and the smallest true gap the test at 5% "
                      "finds with 80% power given these runs' spreads (sample std, ddof 1):", "", *welch_table(poi),
                      ""]
+        schedules = schedule_comparisons(stats, budget)
+        schedule_rows += schedules
+        if schedules:
+            body += ["Schedules that choose themselves, place by place: every SusACER schedule against ACER, and "
+                     "each schedule other than the fixed (linear) one against the best fixed schedule of its place, "
+                     "the linear group with the highest mean, chosen on each measure on its own from the same runs "
+                     "(which favours it); P is the probability that a run of the first beats a run of the second:",
+                     "", *schedule_table(schedules), "", "Welch's one-sided t-test beside it (as above):", "",
+                     *welch_table(schedules, _schedule_pair), ""]
         if reach:
             body += ["How soon each run first evaluated at a given return or above (within the budget; a run that "
                      "never did ranks after every run that did), and the probability that a run of the first "
@@ -439,6 +470,8 @@ def write_budget_report(runs: Sequence[Run], budgets: Sequence[int], out_dir, *,
     columns = ("budget", *TABLE_COLUMNS)
     written["results.csv"] = write_atomic(out / "results.csv", csv_text(columns, rows))
     written["improvements.csv"] = write_atomic(out / "improvements.csv", csv_text(IMPROVEMENT_COLUMNS, poi_rows))
+    if schedule_rows:
+        written["schedules.csv"] = write_atomic(out / "schedules.csv", csv_text(SCHEDULE_COLUMNS, schedule_rows))
     if thresholds:
         written["reach.csv"] = write_atomic(out / "reach.csv", csv_text(REACH_COLUMNS, reached_rows))
     command = (f"python -m susacer_jax.report {source}" + "".join(f" --budget {b}" for b in budgets_given)

@@ -654,3 +654,57 @@ def test_wall_time_axis_reads_metrics_and_names_what_is_missing(tmp_path):
     (runs[0] / "metrics.csv").write_text("step,train_return_mean,wall_s\n400,0.0,10.0\n")  # stopped before 800
     with pytest.raises(records.ReportError, match="ends before evaluations.csv"):
         report.write_report([records.load_run(runs[0]), loaded[1]], tmp_path / "out3", x="wall")
+
+
+def test_schedules_against_acer_and_the_best_fixed_schedule_chosen_per_measure(tmp_path):
+    """Where SusACER ran other schedules than the fixed (linear) one: every SusACER group against ACER, and each
+    other schedule against the linear group with the best mean on each measure (here a different group for the final
+    result and for AULC). P by hand from finals and AULCs; a place with only the linear schedule gets no rows."""
+    steps, total = [0, 50_000, 100_000], 100_000
+    # (e0, te, schedule; None for ACER) -> (return at 5e4, finals of seeds 0-2); AULC = (2 mid + final) / 4
+    groups_given = {
+        (None, None, None): (1, [1, 2, 3]),
+        (4, 30000, "linear"): (8, [2, 3, 4]),  # AULC 4.5, 4.75, 5: the best fixed on AULC
+        (2, 120000, "linear"): (0, [5, 6, 7]),  # AULC 1.25, 1.5, 1.75; the best fixed on the final result
+        (4, 30000, "population"): (0, [6, 7, 8]),  # AULC 1.5, 1.75, 2
+        (4, 30000, "bandit"): (9, [4, 5, 6]),  # AULC 5.5, 5.75, 6
+    }
+    for (e0, te, schedule), (mid, finals) in groups_given.items():
+        for seed, final in enumerate(finals):
+            name = "acer" if schedule is None else f"susacer-{schedule}-{e0}-{te}"
+            make_run(tmp_path / "hopper" / name / f"seed{seed}", backend="spring",
+                     algo="acer" if schedule is None else "susacer", e0=e0, te=te, seed=seed, steps=steps,
+                     returns=[0, mid, final], total=total,
+                     algo_settings=None if schedule is None else {"schedule": schedule})
+    for seed in (0, 1):  # ant: ACER and the linear schedule only, as the paper ran them
+        make_run(tmp_path / "ant" / "acer" / f"seed{seed}", env="ant", backend="spring", seed=seed, steps=steps,
+                 returns=[0, 1, 2], total=total)
+        make_run(tmp_path / "ant" / "susacer" / f"seed{seed}", env="ant", backend="spring", algo="susacer", e0=4,
+                 te=30000, seed=seed, steps=steps, returns=[0, 1, 3], total=total)
+    runs = [records.load_run(folder) for folder in records.find_runs([tmp_path])]
+    stats = [groups.group_stats(key, members) for key, members in groups.group_runs(runs).items()]
+    rows = groups.schedule_comparisons(stats, total)
+    assert {r["env"] for r in rows} == {"hopper"}
+    got = {(r["group"], r["baseline_group"], r["best_by"]): (r["final_poi"], r["aulc_poi"]) for r in rows}
+    label = "susacer E0={} T_E={} algo.schedule={}".format
+    fixed_final, fixed_aulc = label(2, 120000, "linear"), label(4, 30000, "linear")
+    population, bandit = label(4, 30000, "population"), label(4, 30000, "bandit")
+    assert got == {
+        # against ACER (finals 1 2 3, AULC 0.75 1 1.25); P counts a win 1 and a tie 1/2 over the 9 pairs
+        (fixed_aulc, "acer", ""): (pytest.approx(7 / 9), 1.0),  # finals 2 3 4: 1.5 + 2.5 + 3
+        (fixed_final, "acer", ""): (1.0, pytest.approx(8.5 / 9)),  # AULC 1.25 1.5 1.75: 2.5 + 3 + 3
+        (population, "acer", ""): (1.0, 1.0),
+        (bandit, "acer", ""): (1.0, 1.0),
+        # population's finals 6 7 8 over 5 6 7 and its AULC 1.5 1.75 2 over 1.25 1.5 1.75: 1.5 + 2.5 + 3 each
+        (population, fixed_final, "final"): (pytest.approx(7 / 9), pytest.approx(7 / 9)),
+        (population, fixed_aulc, "aulc"): (1.0, 0.0),
+        # bandit's finals 4 5 6 over 5 6 7: 0 + 0.5 + 1.5; over 2 3 4: 2.5 + 3 + 3; its AULC above every fixed run's
+        (bandit, fixed_final, "final"): (pytest.approx(2 / 9), 1.0),
+        (bandit, fixed_aulc, "aulc"): (pytest.approx(8.5 / 9), 1.0),
+    }
+    page = tmp_path / "page.md"
+    assert report.main([str(tmp_path), "--budget", str(total), "--out", str(tmp_path / "out"), "--page",
+                        str(page)]) == 0
+    text = page.read_text()
+    assert f"| {bandit} against the best fixed on aulc ({fixed_aulc}) | 3 vs 3 | 5, 3 | 0.94 [" in text
+    assert (tmp_path / "out" / "schedules.csv").read_text().count("\n") == 1 + len(rows)

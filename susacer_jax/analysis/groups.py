@@ -8,8 +8,8 @@ no text is laid out here (``susacer_jax.report`` turns these rows into tables, f
   :func:`paper_result` and :func:`paper_ablation`;
 - a group's numbers: :class:`GroupStats` (:func:`group_stats`: the runs aligned on their common grid, per-run final
   result and AULC, the notes) and the rows made of them: :func:`table_row` (:data:`TABLE_COLUMNS`),
-  :func:`summary_table`, :func:`improvements` (:data:`IMPROVEMENT_COLUMNS`), :func:`time_scale_rows` and
-  :func:`ablation_table`.
+  :func:`summary_table`, :func:`improvements` (:data:`IMPROVEMENT_COLUMNS`), :func:`schedule_comparisons`
+  (:data:`SCHEDULE_COLUMNS`), :func:`time_scale_rows` and :func:`ablation_table`.
 
 The runs come from ``susacer_jax.run.records`` (reading a run folder); this package reads them through
 :class:`RunRecord`, the part of a run that grouping and statistics use, since reading a folder applies
@@ -435,19 +435,83 @@ def improvements(stats: Sequence[GroupStats], budget: int, thresholds: Sequence[
             if theirs is None:
                 continue
             row = {"env": env, "backend": backend, "time_scale": k, "setting": setting, "budget": budget, "algo": algo,
-                   "member": member, "baseline": plain, "baseline_setting": plain_setting, "runs": len(ours.runs),
-                   "baseline_runs": len(theirs.runs)}
-            for name, x, y in (("final", ours.finals, theirs.finals), ("aulc", ours.aulcs, theirs.aulcs)):
-                low, high = seed_statistics.improvement_interval(x, y)
-                row |= {f"{name}_mean": float(np.mean(x)), f"{name}_baseline_mean": float(np.mean(y)),
-                        f"{name}_poi": float(seed_statistics.probability_of_improvement(x, y)),
-                        f"{name}_poi_low": _nan_to_none(low), f"{name}_poi_high": _nan_to_none(high)}
-                # Welch's t beside P: a secondary test, with the gap these runs' spreads could detect
-                row |= {f"{name}_welch_{part}": _nan_to_none(value)
-                        for part, value in seed_statistics.welch_summary(x, y).items()}
+                   "member": member, "baseline": plain, "baseline_setting": plain_setting,
+                   **compare_groups(ours, theirs)}
             row["reach"] = {threshold: _sooner(ours, theirs, threshold) for threshold in thresholds}
             rows.append(row)
     return sorted(rows, key=_improvement_order)
+
+
+def compare_groups(ours: GroupStats, theirs: GroupStats) -> dict:
+    """One group's runs against another's, on the final result and on AULC: the runs, both means, P(a run of ours
+    beats a run of theirs) with its percentile-bootstrap 95% interval (each group's runs resampled on their own),
+    and Welch's t beside it (``seed_statistics.welch_summary``: the gap, a one-sided p-value each way, the gap these
+    spreads could detect). Keys as in ``IMPROVEMENT_COLUMNS``."""
+    row = {"runs": len(ours.runs), "baseline_runs": len(theirs.runs)}
+    for name, x, y in (("final", ours.finals, theirs.finals), ("aulc", ours.aulcs, theirs.aulcs)):
+        low, high = seed_statistics.improvement_interval(x, y)
+        row |= {f"{name}_mean": float(np.mean(x)), f"{name}_baseline_mean": float(np.mean(y)),
+                f"{name}_poi": float(seed_statistics.probability_of_improvement(x, y)),
+                f"{name}_poi_low": _nan_to_none(low), f"{name}_poi_high": _nan_to_none(high)}
+        # Welch's t beside P: a secondary test, with the gap these runs' spreads could detect
+        row |= {f"{name}_welch_{part}": _nan_to_none(value)
+                for part, value in seed_statistics.welch_summary(x, y).items()}
+    return row
+
+
+# --- schedules that choose themselves (algo.schedule): each against ACER and against the best fixed schedule
+
+SCHEDULE = re.compile(r"(?:^| )algo\.schedule=([^ ]+)")
+FIXED_SCHEDULE = "linear"
+SCHEDULE_COLUMNS = ("env", "backend", "time_scale", "setting", "budget", "group", "schedule", "baseline",
+                    "baseline_group", "best_by", *IMPROVEMENT_COLUMNS[IMPROVEMENT_COLUMNS.index("runs"):])
+
+
+def schedule_of(setting: str) -> tuple[str, str]:
+    """(the schedule, the rest of the setting): a SusACER group's algo.schedule as its setting names it (linear,
+    the fixed one, where the setting does not name it) and its other settings."""
+    found = SCHEDULE.search(setting)
+    return (found.group(1) if found else FIXED_SCHEDULE), SCHEDULE.sub("", setting).strip()
+
+
+def schedule_comparisons(stats: Sequence[GroupStats], budget: int) -> list[dict]:
+    """Where SusACER ran with a schedule other than the fixed (linear) one at a place (env, backend, k, other
+    settings): every SusACER group there against ACER's group (baseline ``acer``), and each other schedule against
+    the best fixed one, the linear group (of any E_0, T_E) with the highest mean, chosen on each measure on its own
+    (baseline ``best fixed``; ``best_by`` names the measures it was chosen on: one row where the final result and
+    AULC choose the same group, a row each where not). The best fixed group is chosen on the same runs it is
+    compared on, which favours it: a schedule level with it is level with the best of the grid as run. Each place
+    in the groups' order; rows as in ``compare_groups``."""
+    places: dict[tuple, dict[str, list[GroupStats]]] = {}
+    for s in stats:
+        if s.key.algo not in ("susacer", "acer"):
+            continue
+        schedule, rest = schedule_of(s.key.setting) if s.key.algo == "susacer" else ("", s.key.setting)
+        place = places.setdefault((s.key.env, s.key.backend, s.key.time_scale, rest), {})
+        place.setdefault("acer" if s.key.algo == "acer" else schedule, []).append(s)
+    rows = []
+    for (env, backend, k, rest), by_schedule in places.items():
+        chosen = [name for name in by_schedule if name not in ("acer", FIXED_SCHEDULE)]
+        if not chosen:
+            continue
+        at = {"env": env, "backend": backend, "time_scale": k, "setting": rest, "budget": budget}
+        susacer = [s for name, groups in by_schedule.items() if name != "acer" for s in groups]
+        for acer in by_schedule.get("acer", []):
+            rows += [{**at, "group": s.label, "schedule": schedule_of(s.key.setting)[0], "baseline": "acer",
+                      "baseline_group": acer.label, "best_by": "", **compare_groups(s, acer)} for s in susacer]
+        fixed = by_schedule.get(FIXED_SCHEDULE, [])
+        if not fixed:
+            continue
+        best = {}  # the best fixed group -> the measures it is best on
+        for name, measure in (("final", "finals"), ("aulc", "aulcs")):
+            top = max(fixed, key=lambda s: float(np.mean(getattr(s, measure))))
+            best.setdefault(top.label, (top, []))[1].append(name)
+        for name in chosen:
+            for s in by_schedule[name]:
+                rows += [{**at, "group": s.label, "schedule": name, "baseline": "best fixed", "baseline_group": label,
+                          "best_by": ", ".join(measures), **compare_groups(s, top)}
+                         for label, (top, measures) in best.items()]
+    return rows
 
 
 def _sooner(ours: GroupStats, theirs: GroupStats, threshold: float) -> tuple:

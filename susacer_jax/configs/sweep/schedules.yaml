@@ -15,10 +15,11 @@
 #       hydra.sweep.dir=results/schedules/hopper-bandit
 # A program outlasts a sitting (the linear grid is 20 points): add checkpoint.stop_after=2h, and later give the same
 # command with sweep.resume=true to continue it from its checkpoints as one program (finished pieces are skipped).
-#   python -m susacer_jax.report results/schedules --out /tmp/schedules        # at equal env steps
-#   python -m susacer_jax.report results/schedules --x wall --out /tmp/wall    # at equal wall time
 # (env=ant and env=halfcheetah the same). population and bandit keep the embedded arms [1, 2, 4, 8], undecayed, and
-# the embedded target schedule (E_0 4 to 1 over T_E 3e4).
+# the embedded target schedule (E_0 4 to 1 over T_E 3e4). The report's schedule table sets each schedule against
+# ACER and the self-choosing ones against the best fixed; docs/tuning.md says how they compare at equal wall time
+# (benchmarks/schedules.py measures what each schedule costs per env step):
+#   python -m susacer_jax.report results/schedules --budget 2000000 --out /tmp/schedules
 defaults:
   - default
   - override /hydra/launcher: vectorized
