@@ -196,7 +196,8 @@ def run_sweep(
     ``summary_dir``: where sweep_summary.{json,csv} go (default: the run folders' common parent).
     ``resume`` (``sweep.resume``): continue the sweep in the same folders instead of starting it again
     (:func:`piece_start`): a piece whose points have all reached the budget is skipped, one whose points all have
-    checkpoints continues from them as one vmapped program, as the uninterrupted sweep would have run.
+    checkpoints continues from them as one vmapped program, as the uninterrupted sweep would have run; a point that
+    diverged in an earlier call (its row in sweep_summary.json) is left out and recorded as diverged again.
     A point's summary has ``status`` "completed", "stopped" (``checkpoint.stop_after``: resume its folder) or
     "diverged" (then ``error`` says where and why).
     """
@@ -242,12 +243,16 @@ def run_sweep(
         }
         _write_summary(summary_dir, [r for r in rows if r is not None], time.perf_counter() - start)
 
+    diverged = diverged_before(summary_dir, run_dirs) if resume else {}
     for program in programs:
         backend = make_env(program.config, program.config.num_envs).backend  # built (cached) by plan_sweep
         if backend not in envs.BRAX_BACKENDS:
             log(f"sweep program {program.index}: backend {backend} steps on the host and cannot be "
                 f"vectorised; its {len(program.points)} points run one at a time")
             for point in program.points:
+                if point in diverged:
+                    _record_diverged(program, [point], diverged, log, record)
+                    continue
                 start_as = piece_start([point], cfgs, run_dirs, program.plan.env_steps, backend) if resume else FRESH
                 if start_as == DONE:
                     _record_done(program, [point], run_dirs, record)
@@ -256,7 +261,7 @@ def run_sweep(
                 summary = train(cfg, run_dirs[point], log=log)
                 record(point, program, {"status": _status(summary), **summary})
             continue
-        _run_program(program, cfgs, run_dirs, overrides, max_parallel, log, record, resume)
+        _run_program(program, cfgs, run_dirs, overrides, max_parallel, log, record, resume, diverged)
 
     total = time.perf_counter() - start
     done = [s for s in summaries if s is not None and s.get("status") == "completed"]
@@ -326,6 +331,29 @@ def piece_start(points: Sequence[int], cfgs, run_dirs, env_steps: int, backend: 
     return kinds.pop()
 
 
+def diverged_before(summary_dir: str | os.PathLike, run_dirs: Sequence[str | os.PathLike]) -> dict[int, dict]:
+    """The points whose runs diverged in an earlier call of this sweep, as its sweep_summary.json recorded them:
+    {point: its row}. A resumed sweep leaves them out (their newest checkpoints lie before the others', so they
+    cannot continue with them); each can be resumed on its own with resume=POINT_DIR, after a change that keeps it
+    finite. Empty where there is no summary yet."""
+    try:
+        rows = json.loads((Path(summary_dir) / f"{SUMMARY_NAME}.json").read_text())["points"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return {}
+    where = {str(Path(d).resolve()): point for point, d in enumerate(run_dirs)}
+    return {where[str(Path(r["run_dir"]).resolve())]: r for r in rows
+            if isinstance(r, dict) and r.get("status") == "diverged" and str(Path(r.get("run_dir", "")).resolve())
+            in where}
+
+
+def _record_diverged(program, points, diverged: dict[int, dict], log, record) -> None:
+    """Points a resumed sweep leaves out because they diverged before: recorded as they were."""
+    for point in points:
+        row = diverged[point]
+        log(f"sweep point {point}: diverged before ({row.get('error')}); left out (sweep.resume)")
+        record(point, program, {"status": "diverged", "error": row.get("error"), "wall_s": row.get("wall_s")})
+
+
 def _record_done(program, points, run_dirs, record) -> None:
     """Points a resumed sweep skips: their runs' summaries, as they finished."""
     for point in points:
@@ -341,14 +369,22 @@ def _resumed(cfg: DictConfig, run_dir) -> DictConfig:
     return cfg
 
 
-def _run_program(program, cfgs, run_dirs, overrides, max_parallel, log, record, resume: bool = False) -> None:
-    """One program: its points in equal pieces, each piece one vmapped, device-sharded run."""
+def _run_program(program, cfgs, run_dirs, overrides, max_parallel, log, record, resume: bool = False,
+                 diverged: dict[int, dict] | None = None) -> None:
+    """One program: its points in equal pieces, each piece one vmapped, device-sharded run. A resumed piece leaves
+    out the points that diverged before (``diverged``); padding takes their places, so it compiles as before."""
     program_start = time.perf_counter()
     runner = VmappedProgram(program.plan, program.config, len(program.points), max_parallel)
     points = list(program.points)
     per_piece = math.ceil(len(points) / runner.num_pieces)
     for piece in range(runner.num_pieces):
         real = points[piece * per_piece : (piece + 1) * per_piece]
+        dropped = [p for p in real if p in (diverged or {})]
+        if dropped:
+            _record_diverged(program, dropped, diverged, log, record)
+            real = [p for p in real if p not in dropped]
+            if not real:
+                continue
         start_as = piece_start(real, cfgs, run_dirs, runner.plan.env_steps, runner.train_env.backend) if resume \
             else FRESH
         if start_as == DONE:

@@ -150,6 +150,31 @@ def test_a_stopped_sweep_resumes_as_one_program_and_a_finished_one_is_skipped(sw
     assert "\n" not in str(error.value)
 
 
+def test_a_resumed_sweep_leaves_out_a_point_that_diverged_before(swept, tmp_path):
+    """sweep.resume with a point that diverged in the earlier call (as sweep_summary.json records it; written here
+    by hand, which isolates the resume's bookkeeping from how a run diverges): the other points of its piece
+    continue as one program, padding in its place, to the uninterrupted sweep's evaluations; the diverged point's
+    folder is left as it was and its row stays "diverged" with its error."""
+    dirs = [tmp_path / str(i) for i in range(len(POINTS))]
+    sweep.run_sweep(_configs(POINTS, "checkpoint.stop_after=0.001"), dirs, log=lambda *_: None)
+    summary_path = tmp_path / f"{sweep.SUMMARY_NAME}.json"
+    summary = json.loads(summary_path.read_text())
+    error = "training diverged at step 800: critic_loss = nan"
+    summary["points"][1].update(status="diverged", error=error)
+    summary_path.write_text(json.dumps(summary))
+    assert set(sweep.diverged_before(tmp_path, dirs)) == {1}
+    before = {path.name: path.read_bytes() for path in dirs[1].iterdir() if path.is_file()}
+    logs = []
+    summaries = sweep.run_sweep(_configs(), dirs, resume=True, log=logs.append)
+    assert [s["status"] for s in summaries] == ["completed", "diverged", "completed"]
+    assert summaries[1]["error"] == error and any("diverged before" in m for m in logs)
+    for i in (0, 2):
+        assert (dirs[i] / "evaluations.csv").read_text() == (swept["dirs"][i] / "evaluations.csv").read_text()
+    assert {path.name: path.read_bytes() for path in dirs[1].iterdir() if path.is_file()} == before
+    rows = json.loads(summary_path.read_text())["points"]
+    assert [(r["status"], r["error"]) for r in rows][1] == ("diverged", error)
+
+
 def test_a_host_backend_sweep_resumes_point_by_point(tmp_path):
     """A host simulator's points run one at a time; with sweep.resume each continues from its own checkpoint and a
     finished one is skipped (MuJoCo's inverted pendulum, two points)."""
