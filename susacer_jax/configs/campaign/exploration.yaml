@@ -12,6 +12,9 @@ workers: null             # runs at once; null: one per core, each pinned to its
 stop_after: null
 finish_runs: false
 keep_checkpoints: false
+# A run part-way when a sitting ends keeps its newest checkpoint here, outside the work tree: its uncommitted
+# folder can be removed and is rebuilt from it when the campaign is called again.
+checkpoint_root: ~/.cache/susacer_jax/checkpoints/exploration
 overrides: [eval.episodes=5]
 grids:
   # 1. Brax hopper, then halfcheetah, at the time-scale campaign's settings, k = 1: ACERAC, SAC, SusSAC, SAC-pink
