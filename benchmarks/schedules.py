@@ -27,7 +27,6 @@ import argparse
 import json
 import statistics
 
-import jax
 from measure import interleaved_seconds, log, provenance, stopwatch, use_host_devices
 
 SCHEDULES = {"acer": ["algo=acer"], "linear": [], "population": ["algo.schedule=population"],
@@ -52,7 +51,6 @@ def build(env: str, overrides: list[str], chunk_steps: int):
 
     def one_chunk() -> None:
         holder["state"], _ = program.chunk(holder["state"])  # metrics come back as numpy: the chunk has finished
-        jax.block_until_ready(holder["state"])
 
     learning_starts = int(cfg.algo.learning_starts)
     for _ in range(learning_starts // plan.steps_per_chunk + 1):  # past the collecting-only chunks

@@ -250,8 +250,7 @@ def run_sweep(
             log(f"sweep program {program.index}: backend {backend} steps on the host and cannot be "
                 f"vectorised; its {len(program.points)} points run one at a time")
             for point in program.points:
-                if point in diverged:
-                    _record_diverged(program, [point], diverged, log, record)
+                if not _leave_out_diverged(program, [point], diverged, log, record):
                     continue
                 start_as = piece_start([point], cfgs, run_dirs, program.plan.env_steps, backend) if resume else FRESH
                 if start_as == DONE:
@@ -340,18 +339,23 @@ def diverged_before(summary_dir: str | os.PathLike, run_dirs: Sequence[str | os.
         rows = json.loads((Path(summary_dir) / f"{SUMMARY_NAME}.json").read_text())["points"]
     except (OSError, ValueError, KeyError, TypeError):
         return {}
-    where = {str(Path(d).resolve()): point for point, d in enumerate(run_dirs)}
-    return {where[str(Path(r["run_dir"]).resolve())]: r for r in rows
-            if isinstance(r, dict) and r.get("status") == "diverged" and str(Path(r.get("run_dir", "")).resolve())
-            in where}
+    where = {Path(d).resolve(): point for point, d in enumerate(run_dirs)}
+    found = {}
+    for row in rows:
+        if isinstance(row, dict) and row.get("status") == "diverged":
+            point = where.get(Path(row.get("run_dir", "")).resolve())
+            if point is not None:
+                found[point] = row
+    return found
 
 
-def _record_diverged(program, points, diverged: dict[int, dict], log, record) -> None:
-    """Points a resumed sweep leaves out because they diverged before: recorded as they were."""
-    for point in points:
+def _leave_out_diverged(program, points, diverged: dict[int, dict], log, record) -> list[int]:
+    """``points`` less those that diverged before (``diverged_before``), which are recorded as they were."""
+    for point in (p for p in points if p in diverged):
         row = diverged[point]
         log(f"sweep point {point}: diverged before ({row.get('error')}); left out (sweep.resume)")
         record(point, program, {"status": "diverged", "error": row.get("error"), "wall_s": row.get("wall_s")})
+    return [p for p in points if p not in diverged]
 
 
 def _record_done(program, points, run_dirs, record) -> None:
@@ -369,8 +373,8 @@ def _resumed(cfg: DictConfig, run_dir) -> DictConfig:
     return cfg
 
 
-def _run_program(program, cfgs, run_dirs, overrides, max_parallel, log, record, resume: bool = False,
-                 diverged: dict[int, dict] | None = None) -> None:
+def _run_program(program, cfgs, run_dirs, overrides, max_parallel, log, record, resume: bool,
+                 diverged: dict[int, dict]) -> None:
     """One program: its points in equal pieces, each piece one vmapped, device-sharded run. A resumed piece leaves
     out the points that diverged before (``diverged``); padding takes their places, so it compiles as before."""
     program_start = time.perf_counter()
@@ -378,13 +382,10 @@ def _run_program(program, cfgs, run_dirs, overrides, max_parallel, log, record, 
     points = list(program.points)
     per_piece = math.ceil(len(points) / runner.num_pieces)
     for piece in range(runner.num_pieces):
-        real = points[piece * per_piece : (piece + 1) * per_piece]
-        dropped = [p for p in real if p in (diverged or {})]
-        if dropped:
-            _record_diverged(program, dropped, diverged, log, record)
-            real = [p for p in real if p not in dropped]
-            if not real:
-                continue
+        real = _leave_out_diverged(program, points[piece * per_piece : (piece + 1) * per_piece], diverged, log,
+                                   record)
+        if not real:
+            continue
         start_as = piece_start(real, cfgs, run_dirs, runner.plan.env_steps, runner.train_env.backend) if resume \
             else FRESH
         if start_as == DONE:

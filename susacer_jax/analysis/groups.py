@@ -495,10 +495,10 @@ def schedule_comparisons(stats: Sequence[GroupStats], budget: int) -> list[dict]
         if not chosen:
             continue
         at = {"env": env, "backend": backend, "time_scale": k, "setting": rest, "budget": budget}
-        susacer = [s for name, groups in by_schedule.items() if name != "acer" for s in groups]
+        susacer = [(name, s) for name, members in by_schedule.items() if name != "acer" for s in members]
         for acer in by_schedule.get("acer", []):
-            rows += [{**at, "group": s.label, "schedule": schedule_of(s.key.setting)[0], "baseline": "acer",
-                      "baseline_group": acer.label, "best_by": "", **compare_groups(s, acer)} for s in susacer]
+            rows += [{**at, "group": s.label, "schedule": name, "baseline": "acer", "baseline_group": acer.label,
+                      "best_by": "", **compare_groups(s, acer)} for name, s in susacer]
         fixed = by_schedule.get(FIXED_SCHEDULE, [])
         if not fixed:
             continue
