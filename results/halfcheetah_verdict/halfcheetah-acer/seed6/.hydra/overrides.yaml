@@ -1,0 +1,6 @@
+- resume=/work/main/results/halfcheetah_verdict/halfcheetah-acer/seed6
+- total_timesteps=1000000
+- checkpoint.keep=1
+- logger.progress=false
+- checkpoint.stop_after=9000
+- checkpoint.dir=/root/.cache/susacer_jax/checkpoints/halfcheetah_verdict/halfcheetah-acer/seed6
