@@ -4,6 +4,7 @@
     python -m susacer_jax.campaign paper_reduced --stop-after 2h  # advance it for two hours, then stop cleanly
     python -m susacer_jax.campaign paper_reduced --stop-after 2h --finish-runs  # ... but finish the running runs
     python -m susacer_jax.campaign paper_reduced --status         # each point: done / partial at step s / not started
+    python -m susacer_jax.campaign paper_reduced --grid 1         # only the file's first grid (no later extension)
 
 A campaign file lists grids in order of priority; each grid is experiments x algorithms x seeds at one budget
 (env steps), with overrides for every run. Every (experiment, algorithm, seed) is one point with one run folder,
@@ -116,12 +117,14 @@ class Campaign:
 
 def load(name_or_path: str, *, workers: int | None = None, stop_after: str | float | None = None,
          finish_runs: bool | None = None, root: str | os.PathLike | None = None,
-         compose: Callable[[list[str]], Any] | None = None) -> Campaign:
+         grids: Sequence[int] | None = None, compose: Callable[[list[str]], Any] | None = None) -> Campaign:
     """The campaign ``configs/campaign/NAME.yaml`` of the package (or a path to a yaml file), checked; keyword
     arguments override the file's ``workers``, ``stop_after``, ``finish_runs`` and ``root`` (a relative root is taken
-    from the current folder). ``compose(overrides)`` composes one run's config (default: Hydra's compose API over the
-    package's ``configs/``)."""
-    path = Path(name_or_path)
+    from the current folder). ``grids`` keeps only those of the file's grids, numbered from 1 in the file's order,
+    as if the others were not there (a point's budget is then the largest of the kept grids', so a later grid's
+    extension does not start). ``compose(overrides)`` composes one run's config (default: Hydra's compose API over
+    the package's ``configs/``)."""
+    selected, path = grids, Path(name_or_path)
     if not path.suffix:
         path = CAMPAIGN_DIR / f"{name_or_path}.yaml"
     if not path.is_file():
@@ -153,10 +156,13 @@ def load(name_or_path: str, *, workers: int | None = None, stop_after: str | flo
     grids = spec.get("grids")
     if not isinstance(grids, list) or not grids:
         raise ConfigError("campaign.grids must be a non-empty list of grids (experiments, algos, seeds, budget)")
+    kept = range(1, len(grids) + 1) if selected is None else _kept_grids(selected, len(grids))
     compose = compose or compose_config
     points: dict[Path, Point] = {}
     planned: list[tuple[Path, int]] = []
     for g, grid in enumerate(grids):
+        if g + 1 not in kept:
+            continue
         for point in _grid_points(grid, f"campaign.grids[{g}]", common, root, compose):
             known = points.get(point.run_dir)
             if known is not None and (known.experiment, known.overrides) != (point.experiment, point.overrides):
@@ -176,6 +182,14 @@ def load(name_or_path: str, *, workers: int | None = None, stop_after: str | flo
     final = tuple(points.values())
     jobs = [Job(points[j.point.run_dir], j.target) for j in jobs]
     return Campaign(path.stem, root, workers, stop_after, finish_runs, keep, final, tuple(jobs))
+
+
+def _kept_grids(numbers: Sequence[int], count: int) -> list[int]:
+    if (not numbers or len(set(numbers)) != len(numbers)
+            or not all(isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= count for n in numbers)):
+        raise ConfigError(f"campaign --grid {list(numbers)} must name each grid once, by its number in the file: "
+                          f"1 to {count}")
+    return list(numbers)
 
 
 def _overrides(value: Any, field: str) -> tuple[str, ...]:
@@ -612,6 +626,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="with --stop-after: start no run after it, but let the running ones reach their target "
                              "(no run folder is left part-way, e.g. a committed run half extended)")
     parser.add_argument("--root", help="results root (default: the file's root, else results/NAME)")
+    parser.add_argument("--grid", type=int, action="append", metavar="N",
+                        help="run only the file's grid N (from 1, in the file's order; repeat for more), as if the "
+                             "others were not there")
     parser.add_argument("--launcher", choices=("local", "slurm"), default="local",
                         help="local: a pool of pinned processes; slurm: one Slurm job per run (submitit)")
     parser.add_argument("--slurm", action="append", default=[], metavar="KEY=VALUE",
@@ -619,7 +636,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         campaign = load(args.campaign, workers=args.workers, stop_after=args.stop_after,
-                        finish_runs=args.finish_runs, root=args.root)
+                        finish_runs=args.finish_runs, root=args.root, grids=args.grid)
         if args.status:
             print(status_text(campaign))
             return 0

@@ -159,6 +159,30 @@ def test_campaign_level_values_are_checked(tmp_path):
         campaign_lib.load("no_such_campaign")
 
 
+def test_grid_keeps_only_the_named_grids_and_their_budgets(tmp_path):
+    spec = yaml.safe_load(_write(tmp_path / "two.yaml", tmp_path / "results").read_text())
+    first = spec["grids"][0]
+    spec["grids"] += [{**first, "seeds": [2]}, {**first, "budget": 2400}]  # 2: a new seed; 3: extends seeds 0-1
+    path = tmp_path / "three.yaml"
+    path.write_text(yaml.safe_dump(spec))
+    every = campaign_lib.load(str(path))
+    assert [(j.point.name, j.target) for j in every.jobs] == [
+        ("hopper-susacer/seed0", 1200), ("hopper-susacer/seed1", 1200), ("hopper-susacer/seed2", 1200),
+        ("hopper-susacer/seed0", 2400), ("hopper-susacer/seed1", 2400)]
+    first_two = campaign_lib.load(str(path), grids=[1, 2])
+    assert [(j.point.name, j.target) for j in first_two.jobs] == [
+        ("hopper-susacer/seed0", 1200), ("hopper-susacer/seed1", 1200), ("hopper-susacer/seed2", 1200)]
+    assert {p.name: p.budget for p in first_two.points} == {
+        "hopper-susacer/seed0": 1200, "hopper-susacer/seed1": 1200, "hopper-susacer/seed2": 1200}
+    third = campaign_lib.load(str(path), grids=[3])
+    assert [(j.point.name, j.target) for j in third.jobs] == [("hopper-susacer/seed0", 2400),
+                                                              ("hopper-susacer/seed1", 2400)]
+    for bad in ([4], [0], [1, 1], []):
+        with pytest.raises(ConfigError, match=r"^campaign --grid .* must name each grid once, by its number in the "
+                                              r"file: 1 to 3$"):
+            campaign_lib.load(str(path), grids=bad)
+
+
 def test_the_paper_campaign_declares_its_grids_in_order_of_priority():
     campaign = campaign_lib.load("paper_reduced", compose=campaign_lib.compose_config)
     first = campaign.jobs[:4]
