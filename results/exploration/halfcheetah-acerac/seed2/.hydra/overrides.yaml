@@ -1,0 +1,10 @@
+- experiment=paper_halfcheetah
+- algo=acerac
+- seed=2
+- total_timesteps=100000
+- eval.episodes=5
+- eval.interval=10000
+- checkpoint.keep=1
+- logger.progress=false
+- checkpoint.stop_after=2528
+- checkpoint.dir=/root/.cache/susacer_jax/checkpoints/exploration/halfcheetah-acerac/seed2
