@@ -124,7 +124,7 @@ def load(name_or_path: str, *, workers: int | None = None, stop_after: str | flo
     as if the others were not there (a point's budget is then the largest of the kept grids', so a later grid's
     extension does not start). ``compose(overrides)`` composes one run's config (default: Hydra's compose API over
     the package's ``configs/``)."""
-    selected, path = grids, Path(name_or_path)
+    path = Path(name_or_path)
     if not path.suffix:
         path = CAMPAIGN_DIR / f"{name_or_path}.yaml"
     if not path.is_file():
@@ -153,14 +153,14 @@ def load(name_or_path: str, *, workers: int | None = None, stop_after: str | flo
     if not root.is_absolute():
         root = Path.cwd() / root
     common = _overrides(spec.get("overrides"), "campaign.overrides")
-    grids = spec.get("grids")
-    if not isinstance(grids, list) or not grids:
+    file_grids = spec.get("grids")
+    if not isinstance(file_grids, list) or not file_grids:
         raise ConfigError("campaign.grids must be a non-empty list of grids (experiments, algos, seeds, budget)")
-    kept = range(1, len(grids) + 1) if selected is None else _kept_grids(selected, len(grids))
+    kept = range(1, len(file_grids) + 1) if grids is None else _kept_grids(grids, len(file_grids))
     compose = compose or compose_config
     points: dict[Path, Point] = {}
     planned: list[tuple[Path, int]] = []
-    for g, grid in enumerate(grids):
+    for g, grid in enumerate(file_grids):
         if g + 1 not in kept:
             continue
         for point in _grid_points(grid, f"campaign.grids[{g}]", common, root, compose):
@@ -185,6 +185,7 @@ def load(name_or_path: str, *, workers: int | None = None, stop_after: str | flo
 
 
 def _kept_grids(numbers: Sequence[int], count: int) -> list[int]:
+    """``numbers`` (grids counted from 1), checked against a file of ``count`` grids."""
     if (not numbers or len(set(numbers)) != len(numbers)
             or not all(isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= count for n in numbers)):
         raise ConfigError(f"campaign --grid {list(numbers)} must name each grid once, by its number in the file: "
