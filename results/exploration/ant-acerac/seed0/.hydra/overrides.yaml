@@ -1,0 +1,6 @@
+- resume=/work/main/results/exploration/ant-acerac/seed0
+- total_timesteps=100000
+- checkpoint.keep=1
+- logger.progress=false
+- checkpoint.stop_after=9000
+- checkpoint.dir=/root/.cache/susacer_jax/checkpoints/exploration/ant-acerac/seed0
