@@ -1,0 +1,10 @@
+- experiment=paper_ant
+- algo=acerac
+- seed=2
+- total_timesteps=100000
+- eval.episodes=5
+- eval.interval=10000
+- checkpoint.keep=1
+- logger.progress=false
+- checkpoint.stop_after=8063
+- checkpoint.dir=/root/.cache/susacer_jax/checkpoints/exploration/ant-acerac/seed2
