@@ -1,0 +1,11 @@
+- experiment=paper_hopper
+- algo=sac
+- seed=2
+- total_timesteps=100000
+- eval.episodes=5
+- eval.interval=10000
+- algo.noise_beta=1
+- checkpoint.keep=1
+- logger.progress=false
+- checkpoint.stop_after=6023
+- checkpoint.dir=/root/.cache/susacer_jax/checkpoints/exploration/hopper-sac-pink/seed2

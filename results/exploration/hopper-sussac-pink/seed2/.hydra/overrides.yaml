@@ -1,0 +1,11 @@
+- experiment=paper_hopper
+- algo=sussac
+- seed=2
+- total_timesteps=100000
+- eval.episodes=5
+- eval.interval=10000
+- algo.noise_beta=1
+- checkpoint.keep=1
+- logger.progress=false
+- checkpoint.stop_after=6007
+- checkpoint.dir=/root/.cache/susacer_jax/checkpoints/exploration/hopper-sussac-pink/seed2
