@@ -1,0 +1,10 @@
+- experiment=paper_hopper
+- algo=sussac
+- seed=0
+- total_timesteps=100000
+- eval.episodes=5
+- eval.interval=10000
+- checkpoint.keep=1
+- logger.progress=false
+- checkpoint.stop_after=5366
+- checkpoint.dir=/root/.cache/susacer_jax/checkpoints/exploration/hopper-sussac/seed0
