@@ -1,0 +1,10 @@
+- experiment=paper_hopper
+- algo=sussac
+- seed=2
+- total_timesteps=100000
+- eval.episodes=5
+- eval.interval=10000
+- checkpoint.keep=1
+- logger.progress=false
+- checkpoint.stop_after=8700
+- checkpoint.dir=/root/.cache/susacer_jax/checkpoints/exploration/hopper-sussac/seed2
