@@ -14,7 +14,9 @@ training, trapezoid rule; mean ± population std over runs). The runs of a group
 the steps all of them evaluated, up to the shortest run's last step. ``--interval N`` first subsamples each
 run to an N-step grid the way the paper's ``visualise.py`` does (last evaluation of each (t − N, t], at t).
 
-The paper's numbers (PyBullet, 3e6 steps) come from the shipped ``susacer_jax/reference/paper_results.csv``.
+The paper's numbers (PyBullet, 3e6 steps) come from the shipped ``susacer_jax/reference/paper_results.csv``;
+they stand beside a group of the env's own control step whose telling settings are the paper protocol's
+(``groups.is_paper_setting``: pink-noise SAC gets none, the paper's SAC was white).
 
 ``--ablation`` turns a SusACER sweep over E0 × T_E (e.g. ``python -m susacer_jax.train -m +sweep=ablation``)
 into the paper's ablation table: the same groups and numbers (:func:`group_stats`), laid out on an (E0, T_E)

@@ -214,6 +214,31 @@ def test_susacer_paper_numbers_come_from_the_ablation_or_stay_blank(tmp_path):
     assert by_setting["humanoid", 2]["paper_final_mean"] is None and by_setting["humanoid", 2]["note"] == ""
 
 
+def test_paper_numbers_stand_only_beside_the_papers_own_setting(tmp_path):
+    # SAC with white noise (the paper's) and with pink noise: the paper's SAC row (paper_results.csv, Hopper:
+    # 1496 ± 664 at 3e6) belongs to the white group alone, and the paper table lists it once.
+    for beta in (0, 1):
+        for seed in (0, 1):
+            make_run(tmp_path / f"sac{beta}" / str(seed), algo="sac", seed=seed, returns=ACER[seed],
+                     algo_settings={"noise_beta": beta})
+    rows = groups.summary_table(groups.group_runs(records.load_run(p) for p in records.find_runs([tmp_path])))
+    by_setting = {r["setting"]: r for r in rows}
+    assert set(by_setting) == {"algo.noise_beta=0", "algo.noise_beta=1"}
+    assert (by_setting["algo.noise_beta=0"]["paper_final_mean"], by_setting["algo.noise_beta=0"]["paper_final_std"]) \
+        == (1496.0, 664.0)
+    assert by_setting["algo.noise_beta=1"]["paper_final_mean"] is None
+    assert len(report.paper_table(rows)) == 3  # header, rule, the white group's row
+    # A learning rate written as YAML 1.1 reads it ("3e-4" is a string there) matches the protocol's 3.0e-4 as a
+    # number; 1e-4 does not.
+    for lr in ("3e-4", "1e-4"):
+        make_run(tmp_path / "lr" / lr, algo="sac", returns=ACER[0], algo_settings={"actor_lr": lr})
+    paper_lr = records.load_run(tmp_path / "lr" / "3e-4")
+    other_lr = records.load_run(tmp_path / "lr" / "1e-4")
+    key = groups.GroupKey("hopper", "pybullet", "sac", None, None, 1, "algo.actor_lr=3e-4")
+    assert groups.is_paper_setting(key, paper_lr)
+    assert not groups.is_paper_setting(key._replace(setting="algo.actor_lr=1e-4"), other_lr)
+
+
 def test_interval_subsamples_to_the_paper_grid(tmp_path):
     steps = list(range(0, 60_001, 10_000))
     make_run(tmp_path / "r", steps=steps, returns=[0, 1, 2, 3, 4, 5, 6], total=60_000)

@@ -248,6 +248,46 @@ def paper_result(key: GroupKey) -> tuple[PaperResult | None, str | None]:
     return PaperResult(*map(float, values)), None
 
 
+SETTING_NAME = re.compile(r"(?:^|\s)([\w.]+)=")
+PROTOCOL_CONFIG_DIR = config_group("protocol")
+EXPERIMENT_CONFIG_DIR = config_group("experiment")
+
+
+def _yaml_file(path: Path) -> dict:
+    return (yaml.safe_load(path.read_text()) or {}) if path.is_file() else {}
+
+
+def paper_setting_value(env: str, algo: str, name: str):
+    """The value the paper's protocol gives a setting key (``algo.<field>`` or ``num_envs``): the protocol file
+    ``configs/protocol/paper_<env>_<algo>.yaml`` where it names the field, else the algorithm's default (the
+    protocol keeps it); ``num_envs`` from ``configs/experiment/paper_<env>.yaml``. None where neither says."""
+    if name.startswith("algo."):
+        field = name.removeprefix("algo.")
+        protocol = _yaml_file(PROTOCOL_CONFIG_DIR / f"paper_{env}_{algo}.yaml")
+        return protocol[field] if field in protocol else algo_defaults(algo).get(field)
+    return _yaml_file(EXPERIMENT_CONFIG_DIR / f"paper_{env}.yaml").get(name)
+
+
+def _same_setting_value(written: str, value) -> bool:
+    """A setting as ``_settings_of`` writes it against a config value (numbers compared as numbers: YAML reads 1e-5
+    as a string and 1.0e-5 as a float)."""
+    if isinstance(value, bool | list | type(None)):
+        return written == json.dumps(value)
+    try:
+        return float(written) == float(value)
+    except (TypeError, ValueError):
+        return written == str(value)
+
+
+def is_paper_setting(key: GroupKey, run: RunRecord) -> bool:
+    """Whether every setting that tells this group apart (``key.setting``) has the paper protocol's value: a sweep
+    point off it (pink noise beside the paper's white-noise SAC, say) is not the paper's run and gets no paper
+    numbers."""
+    settings = _settings_of(run)
+    return all(_same_setting_value(settings[name], paper_setting_value(key.env, key.algo, name))
+               for name in SETTING_NAME.findall(key.setting) if name in settings)
+
+
 # --- statistics
 
 
@@ -327,7 +367,8 @@ def group_stats(key: GroupKey, runs: Sequence[RunRecord], interval: int | None =
     if any(len(s[s <= steps[-1]]) != len(steps) for s, _ in curves):
         notes.append(f"on the {len(steps)} evaluation steps common to all runs")
     # The paper's numbers stand beside runs of the paper's own envs only (PyBullet), and always with their budget.
-    paper_setting = key.backend == PAPER_BACKEND and key.time_scale == 1  # the paper ran the envs' own step only
+    paper_setting = (key.backend == PAPER_BACKEND and key.time_scale == 1  # the paper ran the envs' own step only
+                     and is_paper_setting(key, runs[0]))
     paper, paper_note = paper_result(key) if paper_setting else (None, None)
     if paper_note:
         notes.append(paper_note)
