@@ -1,0 +1,10 @@
+- experiment=fine_hopper
+- algo=acerac
+- seed=2
+- total_timesteps=200000
+- eval.episodes=5
+- env.time_scale=10
+- checkpoint.keep=1
+- logger.progress=false
+- checkpoint.stop_after=5672
+- checkpoint.dir=/root/.cache/susacer_jax/checkpoints/exploration/hopper-acerac-k10/seed2
