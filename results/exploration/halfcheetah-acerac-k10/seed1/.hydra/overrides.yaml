@@ -1,0 +1,10 @@
+- experiment=fine_halfcheetah
+- algo=acerac
+- seed=1
+- total_timesteps=200000
+- eval.episodes=5
+- env.time_scale=10
+- checkpoint.keep=1
+- logger.progress=false
+- checkpoint.stop_after=3009
+- checkpoint.dir=/root/.cache/susacer_jax/checkpoints/exploration/halfcheetah-acerac-k10/seed1
