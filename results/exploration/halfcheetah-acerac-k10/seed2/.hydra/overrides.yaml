@@ -1,0 +1,6 @@
+- resume=/work/main/results/exploration/halfcheetah-acerac-k10/seed2
+- total_timesteps=200000
+- checkpoint.keep=1
+- logger.progress=false
+- checkpoint.stop_after=null
+- checkpoint.dir=/root/.cache/susacer_jax/checkpoints/exploration/halfcheetah-acerac-k10/seed2
