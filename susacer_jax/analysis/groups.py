@@ -178,7 +178,12 @@ def _settings_of(run: RunRecord) -> dict[str, str]:
     algo = {**algo_defaults(str(run.algo)), **(run.config.get("algo") or {})}
     found = {f"algo.{k}": v for k, v in algo.items() if k not in SETTING_ALGO_EXCLUDED}
     found |= {k: run.config[k] for k in SETTING_KEYS if k in run.config}
-    return {k: json.dumps(v) if isinstance(v, bool | list | type(None)) else str(v) for k, v in found.items()}
+    return {k: _setting_text(v) for k, v in found.items()}
+
+
+def _setting_text(value) -> str:
+    """A setting's value as the command line writes it (true, [256, 256], 0.25)."""
+    return json.dumps(value) if isinstance(value, bool | list | type(None)) else str(value)
 
 
 def _varying_settings(runs: Sequence[RunRecord]) -> list[str]:
@@ -253,6 +258,7 @@ PROTOCOL_CONFIG_DIR = config_group("protocol")
 EXPERIMENT_CONFIG_DIR = config_group("experiment")
 
 
+@functools.cache
 def _yaml_file(path: Path) -> dict:
     return (yaml.safe_load(path.read_text()) or {}) if path.is_file() else {}
 
@@ -271,12 +277,12 @@ def paper_setting_value(env: str, algo: str, name: str):
 def _same_setting_value(written: str, value) -> bool:
     """A setting as ``_settings_of`` writes it against a config value (numbers compared as numbers: YAML reads 1e-5
     as a string and 1.0e-5 as a float)."""
-    if isinstance(value, bool | list | type(None)):
-        return written == json.dumps(value)
-    try:
-        return float(written) == float(value)
-    except (TypeError, ValueError):
-        return written == str(value)
+    if not isinstance(value, bool | list | type(None)):
+        try:
+            return float(written) == float(value)
+        except (TypeError, ValueError):
+            pass
+    return written == _setting_text(value)
 
 
 def is_paper_setting(key: GroupKey, run: RunRecord) -> bool:
